@@ -107,3 +107,56 @@ def test_json_schema_covers_fields():
     s = m.json_schema(m.Image)
     assert s["title"] == "vmrt.Image"
     assert {"stamp", "seq", "width", "height", "encoding", "step", "K", "data"} <= set(s["properties"])
+
+
+def test_header_then_payload_is_decode():
+    img = m.Image.from_array(np.arange(48 * 64 * 3, dtype=np.uint8).reshape(48, 64, 3) % 251, stamp=2.0)
+    header, payload = codec.encode(img)
+    partial = codec.decode_header(header)
+    assert partial.data == b"" and partial.width == 64 and partial.stamp == 2.0  # no blob yet
+
+    class ZBytesLike:  # a Zenoh payload: copied out only on to_bytes()
+        calls = 0
+
+        def to_bytes(self):
+            ZBytesLike.calls += 1
+            return payload
+
+    assert codec.attach_payload(partial, ZBytesLike()) == img and ZBytesLike.calls == 1
+    with pytest.raises(DecodeError, match="vmrt/x: vmrt.Path carries no payload"):
+        codec.attach_payload(codec.decode_header(codec.encode(m.Path())[0]), b"xx", where="vmrt/x")
+
+
+def test_error_names_the_source_lazily():
+    class Key:  # like a Zenoh KeyExpr: formatted only into an error
+        def __str__(self):
+            return "vmrt/nao/camera/top/image"
+
+    assert codec.decode(*codec.encode(m.Path(nodes=[1])), where=Key()) == m.Path(nodes=[1])
+    with pytest.raises(DecodeError, match="^vmrt/nao/camera/top/image: undecodable header"):
+        codec.decode(b"\xc1", where=Key())
+
+
+def test_encoding_from_many_threads_and_nested():
+    """One reusable packer per thread; a nested message packs on a fresh one."""
+    import concurrent.futures
+
+    msgs = _samples()
+
+    def work(i):
+        msg = msgs[i % len(msgs)]
+        return codec.decode(*codec.encode(msg)) == msg
+
+    with concurrent.futures.ThreadPoolExecutor(4) as ex:
+        assert all(ex.map(work, range(400)))
+    with pytest.raises(TypeError, match="cannot encode"):
+        codec.encode(m.Event(data={"x": object()}))
+    assert codec.decode(*codec.encode(m.Path(nodes=[3]))) == m.Path(nodes=[3])  # the packer recovered
+
+
+def test_image_array_with_padded_rows():
+    rows = np.arange(4 * 8, dtype=np.uint8).reshape(4, 8)  # 6 pixels of mono8 + 2 bytes of padding
+    img = m.Image(width=6, height=4, encoding="mono8", step=8, data=rows.tobytes())
+    assert np.array_equal(img.array(), rows[:, :6])
+    packed = m.Image.from_array(rows[:, :6].copy())
+    assert np.array_equal(packed.array(), rows[:, :6]) and not packed.array().flags.writeable

@@ -19,7 +19,9 @@ Anything that does not decode raises :class:`~vmrt.errors.DecodeError`.
 from __future__ import annotations
 
 import dataclasses
+import operator
 import struct
+import threading
 from typing import Any
 
 import msgpack
@@ -33,17 +35,19 @@ _EXT_MESSAGE = 2
 MAGIC = b"VMRT"  # prefix of encode_bytes' single-buffer form
 FORMAT = 2
 
-#: per message class: the field names in header order (blob excluded / included)
-_ORDER: dict[tuple[type, bool], tuple[str, ...]] = {}
+#: per (message class, blob included): the field names in header order and a getter
+#: returning their values as one tuple (operator.attrgetter: one C call per message)
+_ORDER: dict[tuple[type, bool], tuple[tuple[str, ...], Any]] = {}
 
 
-def _order(cls: type, with_blob: bool) -> tuple[str, ...]:
+def _order(cls: type, with_blob: bool) -> tuple[tuple[str, ...], Any]:
     key = (cls, with_blob)
-    names = _ORDER.get(key)
-    if names is None:
-        names = _ORDER[key] = tuple(f.name for f in dataclasses.fields(cls)
-                                    if with_blob or f.name != cls.BLOB)
-    return names
+    entry = _ORDER.get(key)
+    if entry is None:
+        names = tuple(f.name for f in dataclasses.fields(cls) if with_blob or f.name != cls.BLOB)
+        getter = operator.attrgetter(*names)
+        entry = _ORDER[key] = (names, getter if len(names) > 1 else (lambda o, g=getter: (g(o),)))
+    return entry
 
 
 def _default(obj: Any) -> Any:
@@ -62,8 +66,20 @@ def _default(obj: Any) -> Any:
 
 
 def _pack(msg: Message, *, with_blob: bool) -> bytes:
-    values = [getattr(msg, n) for n in _order(type(msg), with_blob)]
-    return msgpack.packb([msg.TYPE, msg.VERSION, values], default=_default, use_bin_type=True)
+    """A message's header on a fresh packer (nested messages: packing is not re-entrant)."""
+    values = _order(type(msg), with_blob)[1](msg)
+    return msgpack.packb((msg.TYPE, msg.VERSION, values), default=_default, use_bin_type=True)
+
+
+_local = threading.local()  # one reusable top-level packer per thread
+
+
+def _pack_header(msg: Message) -> bytes:
+    try:
+        packer = _local.packer
+    except AttributeError:
+        packer = _local.packer = msgpack.Packer(default=_default, use_bin_type=True)
+    return packer.pack((msg.TYPE, msg.VERSION, _order(type(msg), False)[1](msg)))
 
 
 class _Nested(Exception):
@@ -93,25 +109,41 @@ def encode(msg: Message) -> tuple[bytes, bytes]:
     payload = getattr(msg, msg.BLOB) if msg.BLOB else b""
     if not isinstance(payload, (bytes, bytearray)):
         raise TypeError(f"{msg.TYPE}.{msg.BLOB} must be bytes, got {type(payload).__name__}")
-    return _pack(msg, with_blob=False), payload
+    return _pack_header(msg), payload
 
 
-def _build(d: Any, where: str, *, with_blob: bool = False) -> Message:
+#: (type name, blob included) -> (class, version, field names): what decoding looks up
+_READERS: dict[tuple[str, bool], tuple[type, int, tuple[str, ...]]] = {}
+
+
+def _reader(d: Any, where: object, with_blob: bool) -> tuple[type, int, tuple[str, ...]]:
+    """The reader for header ``d`` (checked, cached), or a DecodeError saying what is wrong."""
     if not (isinstance(d, list) and len(d) == 3 and isinstance(d[0], str) and isinstance(d[2], list)):
         raise DecodeError(f"{where}: not a vmrt message header")
-    name, version, values = d
-    cls = REGISTRY.get(name)
+    cls = REGISTRY.get(d[0])
     if cls is None:
-        raise DecodeError(f"{where}: unknown message type {name!r}")
-    if version != cls.VERSION:
-        raise DecodeError(f"{where}: {name} version {version} (this vmrt reads version {cls.VERSION})")
-    names = _order(cls, with_blob)
-    if len(values) != len(names):
-        raise DecodeError(f"{where}: {name} has {len(names)} fields, the header holds {len(values)}")
-    try:
-        return cls(**dict(zip(names, values)))
-    except TypeError as e:
-        raise DecodeError(f"{where}: {e}") from None
+        raise DecodeError(f"{where}: unknown message type {d[0]!r}")
+    r = _READERS[d[0], with_blob] = (cls, cls.VERSION, _order(cls, with_blob)[0])
+    return r
+
+
+def _build(d: Any, where: object, *, with_blob: bool = False) -> Message:
+    try:  # the common case in as few steps as possible: this runs for every message
+        name, version, values = d
+        cls, cls_version, names = _READERS[name, with_blob]
+    except (TypeError, ValueError, KeyError):
+        cls, cls_version, names = _reader(d, where, with_blob)
+        name, version, values = d
+    if version != cls_version:
+        raise DecodeError(f"{where}: {name} version {version} (this vmrt reads version {cls_version})")
+    if type(values) is not list or len(values) != len(names):
+        raise DecodeError(f"{where}: {name} has {len(names)} fields, the header holds "
+                          f"{len(values) if type(values) is list else 'none'}")
+    # every field is in the header, so the dataclass __init__ (which only assigns them) is
+    # bypassed: a third of the decoding time
+    msg = cls.__new__(cls)
+    msg.__dict__.update(zip(names, values))
+    return msg
 
 
 def peek_type(header: bytes | memoryview) -> str | None:
@@ -123,26 +155,37 @@ def peek_type(header: bytes | memoryview) -> str | None:
         return None
 
 
-def decode(header: bytes | memoryview, payload: Any = b"", *, where: str = "message") -> Message:
-    """Rebuild a message from :func:`encode`'s two parts; ``where`` names the source in errors.
+def decode_header(header: bytes | memoryview, *, where: object = "message") -> Message:
+    """The message in a header, its blob (if its type has one) not yet filled in.
 
-    ``payload`` may be bytes or an object with ``to_bytes()`` (a Zenoh ZBytes): it is read
-    after the header is decoded, so a large blob is copied once, last.
+    ``where`` names the source in errors (anything with a ``str()``, formatted only when
+    there is an error).
     """
     if header is None or len(header) == 0:
         raise DecodeError(f"{where}: no vmrt header (attachment) on this sample")
     try:
-        d = _unpack(header)
+        d = msgpack.unpackb(header, ext_hook=_ext_hook, raw=False, strict_map_key=False)
     except _Nested as e:
         raise DecodeError(f"{where}: {e}") from None
     except Exception as e:  # msgpack raises several types for garbage
         raise DecodeError(f"{where}: undecodable header ({type(e).__name__}: {e})") from None
-    msg = _build(d, where)
+    return _build(d, where)
+
+
+def attach_payload(msg: Message, payload: Any, *, where: object = "message") -> Message:
+    """Fill ``msg``'s blob from ``payload``: bytes, or an object with ``to_bytes()`` (a Zenoh
+    ZBytes, copied out here). A type without a blob must come with an empty payload."""
     if msg.BLOB:
         setattr(msg, msg.BLOB, payload.to_bytes() if hasattr(payload, "to_bytes") else bytes(payload))
     elif len(payload):
         raise DecodeError(f"{where}: {msg.TYPE} carries no payload, got {len(payload)} bytes")
     return msg
+
+
+def decode(header: bytes | memoryview, payload: Any = b"", *, where: object = "message") -> Message:
+    """Rebuild a message from :func:`encode`'s two parts (:func:`decode_header`, then
+    :func:`attach_payload`: a large blob is copied once, last)."""
+    return attach_payload(decode_header(header, where=where), payload, where=where)
 
 
 def encode_bytes(msg: Message) -> bytes:
