@@ -17,6 +17,7 @@ import socket
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from vmrt import codec
 from vmrt.errors import VmrtError
 
 ROOT = "vmrt"
@@ -37,12 +38,11 @@ def suffix_of(namespace: str, full_key: str) -> str:
 def decode_sample(sample, where: str | None = None):
     """The vmrt message in a Zenoh sample or query (header in the attachment, blob in the
     payload); raises :class:`vmrt.errors.DecodeError` naming the key when it is not one."""
-    from vmrt import codec
-
     att = sample.attachment
     payload = sample.payload
+    # the key expression is formatted only into an error message, never on success
     return codec.decode(att.to_bytes() if att is not None else b"", payload if payload is not None else b"",
-                        where=where or str(sample.key_expr))
+                        where=where or sample.key_expr)
 
 
 def free_tcp_port(host: str = "127.0.0.1") -> int:
@@ -61,7 +61,7 @@ class ZenohSettings:
     connect: list[str] = field(default_factory=list)
     config_file: str | None = None  # a Zenoh JSON5 config (TLS, auth); our keys override it
     multicast_scouting: bool = False
-    shared_memory: bool = False
+    shared_memory: bool = True  # Zenoh's own default; False really turns it off
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -91,8 +91,7 @@ def zenoh_config(s: ZenohSettings):
         conf.insert_json5("listen/endpoints", json.dumps(s.listen))
     if s.connect or not s.config_file:
         conf.insert_json5("connect/endpoints", json.dumps(s.connect))
-    if s.shared_memory:
-        conf.insert_json5("transport/shared_memory/enabled", "true")
+    conf.insert_json5("transport/shared_memory/enabled", json.dumps(s.shared_memory))
     return conf
 
 

@@ -31,7 +31,7 @@ from vmrt.plugin import PluginSpec
 CLOCK_KEY = "clock"
 
 
-@dataclass
+@dataclass(slots=True)
 class NodeEvent:
     kind: str  # input | timer | request
     name: str  # the port or timer name
@@ -98,10 +98,11 @@ class Node:
         self._tokens.put(_STOP)
 
     # -- receiving ----------------------------------------------------------------------
-    def _deliver_input(self, port: str, msg: Message | Any) -> None:
-        """Called from transport threads with a message, or with a raw transport sample
-        that :meth:`_decode` turns into one on the node's own thread (so the transport
-        thread only queues, and a sample dropped for a newer one is never decoded)."""
+    def _deliver_input(self, port: str, msg: Message | tuple[Message, Any]) -> None:
+        """Called from transport threads with a message, or with ``(message, payload)``
+        when the message's blob is still in the transport's buffer: :meth:`_attach` copies
+        it out on the node's own thread, and only if the message is not dropped for a
+        newer one first (so the transport thread never copies an image)."""
         self.received[self.keys[port]] += 1
         dq = self._pending[port]
         with self._lock:
@@ -155,9 +156,9 @@ class Node:
                     if not dq:
                         continue  # that message was dropped for a newer one
                     msg = dq.popleft()
-                if not isinstance(msg, Message):
-                    msg = self._decode(arg, msg)
-                    if msg is None:
+                if type(msg) is tuple:
+                    msg = self._attach(arg, *msg)
+                    if msg is None:  # the payload did not fit the header (counted, logged once)
                         continue
                 return NodeEvent("input", arg, msg)
             if kind == "request":
@@ -220,8 +221,9 @@ class Node:
                           decode_errors=dict(self.decode_errors), stamp=self.now())
 
     # -- transport hooks ----------------------------------------------------------------
-    def _decode(self, port: str, raw: Any) -> Message | None:
-        """Decode a raw sample queued on ``port``; None (counted, logged once) if it does not."""
+    def _attach(self, port: str, msg: Message, payload: Any) -> Message | None:
+        """Fill ``msg``'s blob from the transport ``payload``; None (counted, logged once)
+        if it does not fit."""
         raise NotImplementedError
 
     def _publish(self, key_suffix: str, msg: Message) -> None:
@@ -241,6 +243,7 @@ class ZenohNode(Node):
         self.session = session
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
+        self._input_keys = {p: bus.key(namespace, self.keys[p]) for p in spec.inputs}
         for port_name in spec.inputs:
             self._subscribe(port_name)
         if sim_time and CLOCK_KEY not in (self.keys[p] for p in spec.inputs):
@@ -260,27 +263,49 @@ class ZenohNode(Node):
         full = bus.key(self.namespace, self.keys[port_name])
         is_clock = self.keys[port_name] == CLOCK_KEY
 
+        def on_clock_sample(sample) -> None:  # time must advance on arrival (timers)
+            msg = self._decode_header(port_name, sample)
+            if msg is not None and self._attach(port_name, msg, sample.payload) is not None:
+                self._deliver_clock(msg.stamp)
+                self._deliver_input(port_name, msg)
+
         def on_sample(sample) -> None:
-            if is_clock and self.clock.sim_time:  # time must advance on arrival (timers)
-                msg = self._decode(port_name, sample)
-                if msg is not None:
-                    self._deliver_clock(msg.stamp)
-                    self._deliver_input(port_name, msg)
+            # the header is decoded (and checked) here; an image stays in Zenoh's buffer
+            # until the node's thread takes it (see Node._deliver_input)
+            msg = self._decode_header(port_name, sample)
+            if msg is None:
                 return
-            self._deliver_input(port_name, sample)
+            if msg.BLOB:
+                self._deliver_input(port_name, (msg, sample.payload))
+            elif self._attach(port_name, msg, sample.payload) is not None:
+                self._deliver_input(port_name, msg)
 
-        self._handles.append(self.session.declare_subscriber(full, on_sample))
+        handler = on_clock_sample if is_clock and self.clock.sim_time else on_sample
+        self._handles.append(self.session.declare_subscriber(full, handler))
 
-    def _decode(self, port: str, sample: Any) -> Message | None:
-        expected = self.spec.inputs[port].type
+    def _decode_header(self, port: str, sample: Any) -> Message | None:
+        """The message in ``sample``'s header if it is one of input ``port``'s type, else
+        None (counted and logged once per key expression)."""
+        att = sample.attachment
         try:
-            msg = bus.decode_sample(sample)
-            if not isinstance(msg, expected):
-                raise DecodeError(f"{sample.key_expr}: expected {expected.TYPE}, got {msg.TYPE}")
+            msg = codec.decode_header(b"" if att is None else att.to_bytes(), where=sample.key_expr)
         except DecodeError as e:
             self._decode_failed(str(sample.key_expr), e)
             return None
+        expected = self.spec.inputs[port].type
+        if type(msg) is not expected and not isinstance(msg, expected):
+            self._decode_failed(str(sample.key_expr),
+                                DecodeError(f"{sample.key_expr}: expected {expected.TYPE}, got {msg.TYPE}"))
+            return None
         return msg
+
+    def _attach(self, port: str, msg: Message, payload: Any) -> Message | None:
+        key = self._input_keys[port]
+        try:
+            return codec.attach_payload(msg, payload, where=key)
+        except DecodeError as e:
+            self._decode_failed(key, e)
+            return None
 
     def _on_clock(self, sample) -> None:
         try:
