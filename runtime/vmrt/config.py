@@ -79,7 +79,9 @@ class ZenohConfig(_Strict):
     listen: list[str] = Field(default_factory=list)
     connect: list[str] = Field(default_factory=list)
     config_file: str | None = None
-    shared_memory: bool = False
+    #: Zenoh's shared-memory transport: payloads over 3 KB (images) pass between processes
+    #: on one machine through shared memory instead of the socket (Zenoh's own default)
+    shared_memory: bool = True
 
 
 class RecordingConfig(_Strict):
