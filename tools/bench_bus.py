@@ -1,6 +1,6 @@
 """Bus benchmark: 640 x 480 RGB frames between two processes, vmrt vs raw zenoh-python.
 
-Run:  python tools/bench_bus.py [--seconds 10] [--rounds 2] [--burst 300]
+Run:  python tools/bench_bus.py [--seconds 5] [--rounds 10] [--burst 300] [--no-shm]   (about 6 minutes)
 
 Two processes per run, a sender and a receiver on loopback peer sessions:
 - ``raw``: zenoh ``put(bytes)`` of the frame; the receiver takes ``payload.to_bytes()`` and
@@ -10,9 +10,10 @@ Two processes per run, a sender and a receiver on loopback peer sessions:
   loop delivers the decoded Image, viewed with ``Image.array()``.
 Latency is CLOCK_MONOTONIC (shared by processes) from just before the send to the moment
 the receiver holds the array. Paced at 30 Hz for ``--seconds``; then a burst of
-``--burst`` frames as fast as the sender can for throughput. Runs alternate raw/vmrt for
-``--rounds`` rounds, so both see the same machine load; ``vs_baseline`` is the median
-over rounds of the paired ratio vmrt p50 / raw p50. The last line is JSON.
+``--burst`` frames as fast as the sender can for throughput. The paths take turns for
+``--rounds`` rounds (in alternating order), so all see the same machine load;
+``vs_baseline`` is the median over rounds of the paired ratio vmrt p50 / raw p50. The
+last line is JSON.
 """
 
 from __future__ import annotations
@@ -34,7 +35,9 @@ KEY = "vmrt/bench/camera/top/image"
 def _session(listen=None, connect=None):
     from vmrt.bus import ZenohSettings, open_session
 
-    return open_session(ZenohSettings(listen=listen or [], connect=connect or []))
+    # --no-shm reaches the sender and receiver processes through the environment
+    shm = os.environ.get("VMRT_BENCH_SHM", "1") == "1"
+    return open_session(ZenohSettings(listen=listen or [], connect=connect or [], shared_memory=shm))
 
 
 def _frames(n: int) -> list[np.ndarray]:
@@ -109,15 +112,14 @@ def receive(mode: str, endpoint: str, out: str, total: int) -> None:
         node = ZenohNode(spec, "sink", session, namespace="bench")
         node.every(0.5, "idle_check")  # wakes the loop to notice the end, like the raw get(timeout)
         for ev in node.events():  # the plugin event loop, as a plugin sees it
+            if ev.kind == "input":
+                a = ev.value.array()
+                now = time.monotonic()
+                assert a.shape == (H, W, 3)
+                lat.append(now - ev.value.stamp)
+                t_recv.append(now)
             if len(lat) >= total or time.monotonic() > deadline or _idle(t_recv):
                 break
-            if ev.kind != "input":
-                continue
-            a = ev.value.array()
-            now = time.monotonic()
-            assert a.shape == (H, W, 3)
-            lat.append(now - ev.value.stamp)
-            t_recv.append(now)
     else:
         import queue
 
@@ -181,9 +183,10 @@ def main() -> None:
     ap.add_argument("--endpoint")
     ap.add_argument("--out")
     ap.add_argument("--total", type=int, default=0)
-    ap.add_argument("--seconds", type=float, default=6.0)
+    ap.add_argument("--seconds", type=float, default=5.0)
     ap.add_argument("--burst", type=int, default=300)
-    ap.add_argument("--rounds", type=int, default=6)
+    ap.add_argument("--rounds", type=int, default=10)
+    ap.add_argument("--no-shm", action="store_true", help="turn Zenoh's shared-memory transport off in both paths")
     a = ap.parse_args()
     if a.role == "send":
         return send(a.mode, a.endpoint, a.seconds, a.burst)
@@ -194,16 +197,20 @@ def main() -> None:
     from rich.table import Table
 
     modes = ("raw", "raw_att", "vmrt")
+    if a.no_shm:
+        os.environ["VMRT_BENCH_SHM"] = "0"
     res: dict[str, list[dict]] = {m: [] for m in modes}
-    for _ in range(a.rounds):
-        for mode in modes:
+    for r in range(a.rounds):
+        # the order alternates (raw first, then vmrt first, ...) so that neither path
+        # always runs right after the other: drift within a round cancels over rounds
+        for mode in (modes if r % 2 == 0 else modes[::-1]):
             res[mode].append(run_once(mode, a.seconds, a.burst))
 
     def agg(mode: str, k: str) -> float:
         return float(np.median([r[k] for r in res[mode]]))
 
     t = Table(title=f"640x480 RGB frames, 30 Hz for {a.seconds:g} s + burst of {a.burst}, "
-                    f"{a.rounds} round(s), median over rounds")
+                    f"{a.rounds} round(s), median over rounds, shared memory {'off' if a.no_shm else 'on'}")
     for c in ("path", "received", "latency p50 ms", "latency p99 ms", "burst frames/s", "burst MB/s"):
         t.add_column(c, justify="right")
     names = {"raw": "raw zenoh", "raw_att": "raw + attachment", "vmrt": "vmrt"}
