@@ -68,6 +68,7 @@ class LiveView:
         self._last_image: dict[str, float] = {}
         self._trajectory: list[Pose] = []
         self._traj_sent = 0.0
+        self._mem_sent = 0.0
         self._lock = threading.Lock()
         self._key_image = None
         self.memory = None
@@ -144,13 +145,18 @@ class LiveView:
         if time.monotonic() - self._traj_sent < 0.5:
             return
         self._traj_sent = time.monotonic()
+        self._log_poses("/view/trajectory", p.frame_id, tr, now, stamp=p.stamp)
+
+    def _log_poses(self, topic: str, frame_id: str, poses, now: int, stamp: float | None = None) -> None:
+        """One foxglove.PosesInFrame of ``poses`` on ``topic`` (built only if someone listens)."""
         PosesInFrame = _pb("PosesInFrame")
-        ch = self._channel("/view/trajectory", tc.protobuf_schema(PosesInFrame))
+        ch = self._channel(topic, tc.protobuf_schema(PosesInFrame))
         if not ch.has_sinks():
             return
-        m = PosesInFrame(frame_id=p.frame_id)
-        tc._set_time(m.timestamp, p.stamp)
-        for q in tr:
+        m = PosesInFrame(frame_id=frame_id)
+        if stamp is not None:
+            tc._set_time(m.timestamp, stamp)
+        for q in poses:
             tc._fill_pose(m.poses.add(), q)
         ch.log(m.SerializeToString(), log_time=now)
 
@@ -184,15 +190,8 @@ class LiveView:
         ch.log(tc.to_view(img), log_time=now)
 
     def _memory_poses(self, now: int) -> None:
-        if self.memory is None or time.monotonic() - getattr(self, "_mem_sent", 0.0) < 1.0:
+        if self.memory is None or time.monotonic() - self._mem_sent < 1.0:
             return
         self._mem_sent = time.monotonic()
-        PosesInFrame = _pb("PosesInFrame")
-        ch = self._channel("/view/memory/key_poses", tc.protobuf_schema(PosesInFrame))
-        if not ch.has_sinks():
-            return
-        m = PosesInFrame(frame_id="world")
-        for k in self.memory:
-            if k.T_world_camera is not None:
-                tc._fill_pose(m.poses.add(), Pose.from_matrix(k.T_world_camera))
-        ch.log(m.SerializeToString(), log_time=now)
+        poses = (Pose.from_matrix(k.T_world_camera) for k in self.memory if k.T_world_camera is not None)
+        self._log_poses("/view/memory/key_poses", "world", poses, now)
