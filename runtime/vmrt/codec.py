@@ -164,7 +164,7 @@ def decode_header(header: bytes | memoryview, *, where: object = "message") -> M
     if header is None or len(header) == 0:
         raise DecodeError(f"{where}: no vmrt header (attachment) on this sample")
     try:
-        d = msgpack.unpackb(header, ext_hook=_ext_hook, raw=False, strict_map_key=False)
+        d = _unpack(header)
     except _Nested as e:
         raise DecodeError(f"{where}: {e}") from None
     except Exception as e:  # msgpack raises several types for garbage

@@ -192,12 +192,11 @@ class Image(Message):
                 f"Image: {len(self.data)} bytes do not hold {self.height} rows of step {self.step} "
                 f"({self.width} x {self.height} {self.encoding})"
             )
+        shape = (self.height, self.width, c) if c > 1 else (self.height, self.width)
         if self.step == self.width * c and len(self.data) == self.step * self.height:  # packed rows
-            return np.frombuffer(self.data, dtype=np.uint8).reshape(self.height, self.width, c) if c > 1 \
-                else np.frombuffer(self.data, dtype=np.uint8).reshape(self.height, self.width)
+            return np.frombuffer(self.data, dtype=np.uint8).reshape(shape)
         rows = np.frombuffer(self.data, dtype=np.uint8, count=self.step * self.height).reshape(self.height, self.step)
-        px = rows[:, : self.width * c]
-        return px.reshape(self.height, self.width, c) if c > 1 else px
+        return rows[:, : self.width * c].reshape(shape)
 
     def K_matrix(self) -> np.ndarray:
         return np.asarray(self.K, dtype=np.float64).reshape(3, 3)

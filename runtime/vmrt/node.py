@@ -260,14 +260,8 @@ class ZenohNode(Node):
         self._status_thread.start()
 
     def _subscribe(self, port_name: str) -> None:
-        full = bus.key(self.namespace, self.keys[port_name])
-        is_clock = self.keys[port_name] == CLOCK_KEY
-
-        def on_clock_sample(sample) -> None:  # time must advance on arrival (timers)
-            msg = self._decode_header(port_name, sample)
-            if msg is not None and self._attach(port_name, msg, sample.payload) is not None:
-                self._deliver_clock(msg.stamp)
-                self._deliver_input(port_name, msg)
+        full = self._input_keys[port_name]
+        advances_clock = self.keys[port_name] == CLOCK_KEY and self.clock.sim_time
 
         def on_sample(sample) -> None:
             # the header is decoded (and checked) here; an image stays in Zenoh's buffer
@@ -278,10 +272,11 @@ class ZenohNode(Node):
             if msg.BLOB:
                 self._deliver_input(port_name, (msg, sample.payload))
             elif self._attach(port_name, msg, sample.payload) is not None:
+                if advances_clock:  # time must advance on arrival (timers)
+                    self._deliver_clock(msg.stamp)
                 self._deliver_input(port_name, msg)
 
-        handler = on_clock_sample if is_clock and self.clock.sim_time else on_sample
-        self._handles.append(self.session.declare_subscriber(full, handler))
+        self._handles.append(self.session.declare_subscriber(full, on_sample))
 
     def _decode_header(self, port: str, sample: Any) -> Message | None:
         """The message in ``sample``'s header if it is one of input ``port``'s type, else
@@ -293,7 +288,7 @@ class ZenohNode(Node):
             self._decode_failed(str(sample.key_expr), e)
             return None
         expected = self.spec.inputs[port].type
-        if type(msg) is not expected and not isinstance(msg, expected):
+        if not isinstance(msg, expected):
             self._decode_failed(str(sample.key_expr),
                                 DecodeError(f"{sample.key_expr}: expected {expected.TYPE}, got {msg.TYPE}"))
             return None
