@@ -160,3 +160,27 @@ def test_image_array_with_padded_rows():
     assert np.array_equal(img.array(), rows[:, :6])
     packed = m.Image.from_array(rows[:, :6].copy())
     assert np.array_equal(packed.array(), rows[:, :6]) and not packed.array().flags.writeable
+
+
+@pytest.mark.parametrize("msg", _samples(), ids=lambda x: x.TYPE)
+def test_reader_and_writer_are_decode_header_and_encode(msg):
+    """The per-type reader/writer a node binds to a port give what the generic calls give."""
+    cls = type(msg)
+    assert codec.writer(cls)(msg) == codec.encode(msg)
+    header, payload = codec.encode(msg)
+    got = codec.reader(cls)(header, "vmrt/x/key")
+    assert type(got) is cls
+    assert codec.attach_payload(got, payload) == msg
+
+
+def test_reader_says_what_is_wrong_as_decode_header_does():
+    import msgpack
+
+    read = codec.reader(m.Image)
+    with pytest.raises(DecodeError, match="vmrt/x/key: expected vmrt.Image, got vmrt.Path"):
+        read(codec.encode(m.Path(nodes=[1]))[0], "vmrt/x/key")
+    for header, text in [(b"", "no vmrt header"), (b"\xc1\xc1", "undecodable header"),
+                         (msgpack.packb(["vmrt.Image", 99, []]), "version 99"),
+                         (msgpack.packb(["vmrt.Image", 1, [0.0]]), "fields, the header holds 1")]:
+        with pytest.raises(DecodeError, match=f"vmrt/x/key: .*{text}"):
+            read(header, "vmrt/x/key")

@@ -11,6 +11,7 @@ import pytest
 
 from vmrt import bus, codec
 from vmrt import messages as m
+from vmrt.errors import DecodeError
 from vmrt.node import ZenohNode
 from vmrt.plugin import Input, plugin
 
@@ -38,14 +39,15 @@ def _wait(cond, timeout=5.0):
 
 def test_latest_only_input_copies_only_the_image_it_delivers(session, monkeypatch):
     copied = []
-    real = codec.attach_payload
-
-    def counting(msg, payload, **kw):
-        copied.append(msg.seq)
-        return real(msg, payload, **kw)
-
-    monkeypatch.setattr(codec, "attach_payload", counting)
     node = ZenohNode(_sink, "sink", session, namespace="t")
+    real = node._decode
+
+    def counting(port, sample):  # _decode is where the blob leaves Zenoh's buffer
+        msg = real(port, sample)
+        copied.append(msg.seq)
+        return msg
+
+    monkeypatch.setattr(node, "_decode", counting)
     try:
         key = bus.key("t", "camera/top/image")
         for i in range(3):
@@ -63,17 +65,22 @@ def test_latest_only_input_copies_only_the_image_it_delivers(session, monkeypatc
         node.close()
 
 
+@plugin(name="test_queue_sink", inputs={"image": Input("camera/top/image", m.Image, queue=8)})
+def _queue_sink(node, params):  # pragma: no cover - driven by the test
+    pass
+
+
 def test_wrong_type_and_garbage_are_counted_not_delivered(session):
-    node = ZenohNode(_sink, "sink", session, namespace="t")
+    node = ZenohNode(_queue_sink, "sink", session, namespace="t")
     try:
         key = bus.key("t", "camera/top/image")
         header, payload = codec.encode(m.Path(nodes=[1]))
         session.put(key, payload, attachment=header)  # a vmrt message, but not an Image
         session.put(key, b"\x00" * 10)  # no header at all
         session.put(key, b"", attachment=codec.encode(m.Image.from_array(np.zeros((4, 4, 3), np.uint8)))[0])
-        assert _wait(lambda: node.decode_errors.get(key, 0) == 2)
-        time.sleep(0.1)
-        events = node.poll()
+        assert _wait(lambda: node.received.get("camera/top/image", 0) == 3)
+        events = node.poll()  # samples are decoded when the loop takes them
+        assert node.decode_errors == {key: 2}
         # the header-only image decodes but its (empty) pixels are not an image: array() says so
         assert len(events) == 1 and events[0].value.data == b""
         with pytest.raises(Exception, match="do not hold"):
@@ -86,3 +93,42 @@ def test_wrong_type_and_garbage_are_counted_not_delivered(session):
 def test_shared_memory_setting_reaches_zenoh(on):
     conf = bus.zenoh_config(bus.ZenohSettings(shared_memory=on))
     assert json.loads(conf.get_json("transport/shared_memory/enabled")) is on
+
+
+class _FakeBytes:
+    def __init__(self, b: bytes) -> None:
+        self.b = b
+
+    def to_bytes(self) -> bytes:
+        return self.b
+
+    def __len__(self) -> int:
+        return len(self.b)
+
+
+class _FakeSample:  # what ZenohNode reads of a zenoh.Sample
+    def __init__(self, header: bytes | None, payload: bytes) -> None:
+        self.attachment = None if header is None else _FakeBytes(header)
+        self.payload = _FakeBytes(payload)
+
+
+def test_an_arrival_is_finished_on_the_node_thread_whoever_decoded_its_header(session):
+    """Zenoh's thread delivers a sample first and decodes its header after (overlapping the
+    loop's wake-up); the loop may take it before or after: the result is the same."""
+    node = ZenohNode(_queue_sink, "sink", session, namespace="t")
+    try:
+        img = m.Image.from_array(np.arange(48, dtype=np.uint8).reshape(4, 4, 3), stamp=2.5)
+        img.seq = 7
+        header, payload = codec.encode(img)
+        early = node._decode("image", [_FakeSample(header, payload), None])  # header not decoded yet
+        late = node._decode("image", [_FakeSample(header, payload), codec.reader(m.Image)(header, "here")])
+        for got in (early, late):
+            assert (got.stamp, got.seq, got.K) == (2.5, 7, img.K)
+            assert np.array_equal(got.array(), img.array())
+        key = bus.key("t", "camera/top/image")
+        bad = DecodeError(f"{key}: expected vmrt.Image, got vmrt.Path")
+        assert node._decode("image", [_FakeSample(b"x", b""), bad]) is None
+        assert node._decode("image", [_FakeSample(None, b""), None]) is None  # no header at all
+        assert node.decode_errors == {key: 2}  # counted on the node's thread, once each
+    finally:
+        node.close()

@@ -22,7 +22,7 @@ import dataclasses
 import operator
 import struct
 import threading
-from typing import Any
+from typing import Any, Callable
 
 import msgpack
 import numpy as np
@@ -71,15 +71,7 @@ def _pack(msg: Message, *, with_blob: bool) -> bytes:
     return msgpack.packb((msg.TYPE, msg.VERSION, values), default=_default, use_bin_type=True)
 
 
-_local = threading.local()  # one reusable top-level packer per thread
-
-
-def _pack_header(msg: Message) -> bytes:
-    try:
-        packer = _local.packer
-    except AttributeError:
-        packer = _local.packer = msgpack.Packer(default=_default, use_bin_type=True)
-    return packer.pack((msg.TYPE, msg.VERSION, _order(type(msg), False)[1](msg)))
+_local = threading.local()  # one reusable top-level packer per thread (see writer)
 
 
 class _Nested(Exception):
@@ -102,14 +94,12 @@ def _unpack(header: bytes | memoryview) -> Any:
     return msgpack.unpackb(header, ext_hook=_ext_hook, raw=False, strict_map_key=False)
 
 
-def encode(msg: Message) -> tuple[bytes, bytes]:
+def encode(msg: Message) -> tuple[bytes, Any]:
     """``(header, payload)`` of a message: the Zenoh attachment and payload."""
     if not isinstance(msg, Message):
         raise TypeError(f"encode() takes a vmrt message, not {type(msg).__name__}")
-    payload = getattr(msg, msg.BLOB) if msg.BLOB else b""
-    if not isinstance(payload, (bytes, bytearray)):
-        raise TypeError(f"{msg.TYPE}.{msg.BLOB} must be bytes, got {type(payload).__name__}")
-    return _pack_header(msg), payload
+    write = _WRITERS.get(type(msg))
+    return (write or writer(type(msg)))(msg)
 
 
 #: (type name, blob included) -> (class, version, field names): what decoding looks up
@@ -170,6 +160,65 @@ def decode_header(header: bytes | memoryview, *, where: object = "message") -> M
     except Exception as e:  # msgpack raises several types for garbage
         raise DecodeError(f"{where}: undecodable header ({type(e).__name__}: {e})") from None
     return _build(d, where)
+
+
+def reader(cls: type[Message]) -> Callable[[bytes, object], Message]:
+    """A decoder for headers that should hold a ``cls`` message: ``read(header, where)``
+    returns the message (blob not yet filled in) or raises a DecodeError, also when the
+    header holds another type (``where: expected ..., got ...``).
+
+    This is :func:`decode_header` specialised for one type, for the receive path of a node
+    input: the common case is one msgpack call and one object, with the type, version and
+    field count checked against values bound here; anything unusual goes through
+    :func:`decode_header`, which says precisely what is wrong.
+    """
+    names = _order(cls, False)[0]
+    n, type_name, version = len(names), cls.TYPE, cls.VERSION
+    new, unpackb, hook = cls.__new__, msgpack.unpackb, _ext_hook
+
+    def read(header: bytes, where: object) -> Message:
+        try:
+            name, ver, values = unpackb(header, ext_hook=hook, raw=False, strict_map_key=False)
+            if name == type_name and ver == version and type(values) is list and len(values) == n:
+                msg = new(cls)
+                msg.__dict__.update(zip(names, values))  # as in _build
+                return msg
+        except Exception:
+            pass  # decode_header below names the problem
+        msg = decode_header(header, where=where)
+        if not isinstance(msg, cls):
+            raise DecodeError(f"{where}: expected {type_name}, got {msg.TYPE}")
+        return msg
+
+    return read
+
+
+_WRITERS: dict[type, Callable[[Message], tuple[bytes, Any]]] = {}
+
+
+def writer(cls: type[Message]) -> Callable[[Message], tuple[bytes, Any]]:
+    """The encoder of ``cls`` messages: ``write(msg)`` is :func:`encode` without the
+    per-call lookups (a node binds one per output)."""
+    write = _WRITERS.get(cls)
+    if write is not None:
+        return write
+    values = _order(cls, False)[1]
+    type_name, version, blob = cls.TYPE, cls.VERSION, cls.BLOB
+
+    def write(msg: Message) -> tuple[bytes, Any]:
+        try:
+            pack = _local.pack
+        except AttributeError:  # a packer is reused, but not across threads
+            pack = _local.pack = msgpack.Packer(default=_default, use_bin_type=True).pack
+        if blob is None:
+            return pack((type_name, version, values(msg))), b""
+        payload = getattr(msg, blob)
+        if not isinstance(payload, (bytes, bytearray)):
+            raise TypeError(f"{type_name}.{blob} must be bytes, got {type(payload).__name__}")
+        return pack((type_name, version, values(msg))), payload
+
+    _WRITERS[cls] = write
+    return write
 
 
 def attach_payload(msg: Message, payload: Any, *, where: object = "message") -> Message:

@@ -67,11 +67,13 @@ class Node:
         self.keys = {p: remap.get(p, port.key) for p, port in spec.ports().items()}
         self._tokens: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = {n: collections.deque(maxlen=max(1, i.queue)) for n, i in spec.inputs.items()}
+        self._taken = dict.fromkeys(spec.inputs, 0)  # per input: messages the loop took
+        self._input_tokens = {n: ("input", n) for n in spec.inputs}
         self._lock = threading.Lock()
-        self._seq: dict[str, int] = collections.defaultdict(int)
+        #: output port -> (message type, key suffix)
+        self._outputs = {p: (o.type, self.keys[p]) for p, o in spec.outputs.items()}
         self.published: dict[str, int] = collections.defaultdict(int)
         self.received: dict[str, int] = collections.defaultdict(int)
-        self.dropped: dict[str, int] = collections.defaultdict(int)
         self.decode_errors: dict[str, int] = collections.defaultdict(int)
         self._stopping = threading.Event()
         self._waiting = False  # True while the loop blocks on an empty queue (MockNode syncs on it)
@@ -98,18 +100,28 @@ class Node:
         self._tokens.put(_STOP)
 
     # -- receiving ----------------------------------------------------------------------
-    def _deliver_input(self, port: str, msg: Message | tuple[Message, Any]) -> None:
-        """Called from transport threads with a message, or with ``(message, payload)``
-        when the message's blob is still in the transport's buffer: :meth:`_attach` copies
-        it out on the node's own thread, and only if the message is not dropped for a
-        newer one first (so the transport thread never copies an image)."""
+    def _deliver_input(self, port: str, item: Any) -> None:
+        """Called from transport threads with a message, or with the sample as it arrived
+        (see ZenohNode): the loop's thread then finishes it with :meth:`_decode` when it
+        takes it, so a sample dropped for a newer one (a full ``queue``) is never copied.
+
+        No lock: a deque's append (which drops the oldest when full) and popleft are
+        atomic, and each counter has one writer (see :attr:`dropped`)."""
+        self._pending[port].append(item)
         self.received[self.keys[port]] += 1
-        dq = self._pending[port]
-        with self._lock:
-            if len(dq) == dq.maxlen:
-                self.dropped[self.keys[port]] += 1
-            dq.append(msg)
-        self._tokens.put(("input", port))
+        self._tokens.put(self._input_tokens[port])
+
+    @property
+    def dropped(self) -> dict[str, int]:
+        """Input key -> messages dropped for newer ones (a full ``queue``): received,
+        minus taken by the loop, minus still waiting."""
+        out = {}
+        for port, dq in self._pending.items():
+            k = self.keys[port]
+            n = self.received.get(k, 0) - self._taken[port] - len(dq)
+            if n > 0:
+                out[k] = n
+        return out
 
     def _deliver_clock(self, t: float) -> None:
         with self._lock:
@@ -151,14 +163,14 @@ class Node:
                 return _STOP
             kind, arg = tok
             if kind == "input":
-                with self._lock:
-                    dq = self._pending[arg]
-                    if not dq:
-                        continue  # that message was dropped for a newer one
-                    msg = dq.popleft()
-                if type(msg) is tuple:
-                    msg = self._attach(arg, *msg)
-                    if msg is None:  # the payload did not fit the header (counted, logged once)
+                try:
+                    msg = self._pending[arg].popleft()
+                except IndexError:
+                    continue  # that message was dropped for a newer one
+                self._taken[arg] += 1
+                if not isinstance(msg, Message):  # as it arrived: finish it on this thread
+                    msg = self._decode(arg, msg)
+                    if msg is None:  # counted, logged once
                         continue
                 return NodeEvent("input", arg, msg)
             if kind == "request":
@@ -190,26 +202,24 @@ class Node:
     # -- sending ------------------------------------------------------------------------
     def send(self, output: str, msg: Message) -> Message:
         """Publish ``msg`` on output ``output``; fills ``seq`` and, if unset, ``stamp``."""
-        port = self.spec.outputs.get(output)
-        if port is None:
+        try:
+            cls, k = self._outputs[output]
+        except KeyError:
             raise VmrtError(f"node {self.name}: {self.spec.name} has no output {output!r} "
-                            f"(outputs: {', '.join(self.spec.outputs) or 'none'})")
-        if not isinstance(msg, port.type):
-            raise VmrtError(f"node {self.name}: output {output!r} carries {port.type.TYPE}, "
+                            f"(outputs: {', '.join(self.spec.outputs) or 'none'})") from None
+        if not isinstance(msg, cls):
+            raise VmrtError(f"node {self.name}: output {output!r} carries {cls.TYPE}, "
                             f"got {type(msg).__name__}")
-        k = self.keys[output]
-        msg.seq = self._seq[k]
-        self._seq[k] += 1
+        msg.seq = seq = self.published[k]  # seq counts this output's messages from 0
         if not msg.stamp:
             msg.stamp = self.now()
         self._publish(k, msg)
-        self.published[k] += 1
+        self.published[k] = seq + 1
         return msg
 
     def publish_clock(self, t: float, realtime_factor: float = 1.0) -> None:
         """Publish the simulated time (the simulator's job); this node's clock follows it."""
-        msg = ClockMsg(stamp=t, seq=self._seq[CLOCK_KEY], realtime_factor=realtime_factor)
-        self._seq[CLOCK_KEY] += 1
+        msg = ClockMsg(stamp=t, seq=self.published[CLOCK_KEY], realtime_factor=realtime_factor)
         self._publish(CLOCK_KEY, msg)
         self.published[CLOCK_KEY] += 1
         if self.clock.sim_time:
@@ -221,9 +231,9 @@ class Node:
                           decode_errors=dict(self.decode_errors), stamp=self.now())
 
     # -- transport hooks ----------------------------------------------------------------
-    def _attach(self, port: str, msg: Message, payload: Any) -> Message | None:
-        """Fill ``msg``'s blob from the transport ``payload``; None (counted, logged once)
-        if it does not fit."""
+    def _decode(self, port: str, item: Any) -> Message | None:
+        """The message in ``item``, as the transport delivered it to input ``port``, or None
+        if it is not one of the port's type (counted and logged once)."""
         raise NotImplementedError
 
     def _publish(self, key_suffix: str, msg: Message) -> None:
@@ -244,6 +254,7 @@ class ZenohNode(Node):
         self._publishers: dict[str, Any] = {}
         self._handles: list[Any] = []
         self._input_keys = {p: bus.key(namespace, self.keys[p]) for p in spec.inputs}
+        self._readers: dict[str, Callable[[bytes, object], Message]] = {}
         for port_name in spec.inputs:
             self._subscribe(port_name)
         if sim_time and CLOCK_KEY not in (self.keys[p] for p in spec.inputs):
@@ -261,46 +272,46 @@ class ZenohNode(Node):
 
     def _subscribe(self, port_name: str) -> None:
         full = self._input_keys[port_name]
-        advances_clock = self.keys[port_name] == CLOCK_KEY and self.clock.sim_time
+        read = self._readers[port_name] = codec.reader(self.spec.inputs[port_name].type)
+        deliver = self._deliver_input
+        # the clock must advance on arrival (timers), so it is decoded before it is delivered
+        is_clock = self.keys[port_name] == CLOCK_KEY and self.clock.sim_time
 
         def on_sample(sample) -> None:
-            # the header is decoded (and checked) here; an image stays in Zenoh's buffer
-            # until the node's thread takes it (see Node._deliver_input)
-            msg = self._decode_header(port_name, sample)
-            if msg is None:
-                return
-            if msg.BLOB:
-                self._deliver_input(port_name, (msg, sample.payload))
-            elif self._attach(port_name, msg, sample.payload) is not None:
-                if advances_clock:  # time must advance on arrival (timers)
-                    self._deliver_clock(msg.stamp)
-                self._deliver_input(port_name, msg)
+            # an arrival: [sample, its header's message | DecodeError | None = not decoded yet]
+            arrival = [sample, None]
+            if not is_clock:
+                deliver(port_name, arrival)  # the node's thread starts waking up now, ...
+            att = sample.attachment
+            try:  # ... while the header is decoded here, on Zenoh's thread
+                arrival[1] = read(b"" if att is None else att.to_bytes(), full)
+            except DecodeError as e:
+                arrival[1] = e
+            if is_clock and (msg := self._decode(port_name, arrival)) is not None:
+                self._deliver_clock(msg.stamp)
+                deliver(port_name, msg)
 
         self._handles.append(self.session.declare_subscriber(full, on_sample))
 
-    def _decode_header(self, port: str, sample: Any) -> Message | None:
-        """The message in ``sample``'s header if it is one of input ``port``'s type, else
-        None (counted and logged once per key expression)."""
-        att = sample.attachment
-        try:
-            msg = codec.decode_header(b"" if att is None else att.to_bytes(), where=sample.key_expr)
-        except DecodeError as e:
-            self._decode_failed(str(sample.key_expr), e)
-            return None
-        expected = self.spec.inputs[port].type
-        if not isinstance(msg, expected):
-            self._decode_failed(str(sample.key_expr),
-                                DecodeError(f"{sample.key_expr}: expected {expected.TYPE}, got {msg.TYPE}"))
-            return None
-        return msg
-
-    def _attach(self, port: str, msg: Message, payload: Any) -> Message | None:
+    def _decode(self, port: str, arrival: list) -> Message | None:
+        """The message of an arrival, its blob copied out of Zenoh's buffer (here, on the
+        node's thread, and only for a message the loop takes), or None (counted, logged)."""
         key = self._input_keys[port]
+        sample, msg = arrival
         try:
-            return codec.attach_payload(msg, payload, where=key)
+            if msg is None:  # taken before Zenoh's thread had decoded the header
+                att = sample.attachment
+                msg = self._readers[port](b"" if att is None else att.to_bytes(), key)
+            elif type(msg) is DecodeError:
+                raise msg
+            if msg.BLOB:
+                setattr(msg, msg.BLOB, sample.payload.to_bytes())  # the one copy of the blob
+            elif len(sample.payload):
+                raise DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(sample.payload)} bytes")
         except DecodeError as e:
             self._decode_failed(key, e)
             return None
+        return msg
 
     def _on_clock(self, sample) -> None:
         try:
