@@ -358,3 +358,59 @@ def test_replay_start_and_topics(tmp_path):
         a.close()
     assert published == list(range(20, 41)) and stats.published == {"example/ticks": 21}
     assert none.published == {}
+
+
+class _Bytes:  # what SessionRecorder reads of a zenoh.ZBytes
+    def __init__(self, b: bytes) -> None:
+        self.b = b
+
+    def to_bytes(self) -> bytes:
+        return self.b
+
+    def __len__(self) -> int:
+        return len(self.b)
+
+
+class _Sample:
+    def __init__(self, key: str, header: bytes, payload: bytes) -> None:
+        self.key_expr, self.attachment, self.payload = key, _Bytes(header), _Bytes(payload)
+
+
+class _Session:
+    def declare_subscriber(self, key, callback):
+        return type("Sub", (), {"undeclare": lambda self: None})()
+
+
+def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
+    """A writer that cannot keep up: the queue stops at max_backlog_bytes, later samples are
+    dropped, counted per key (in the file's statistics and `bag info`), and logged once."""
+    import threading
+
+    from vmrt.recording.cli import summarize
+    from vmrt.recording.session import SessionRecorder
+
+    rec = Recorder(tmp_path / "slow.mcap", namespace=NS)
+    gate = threading.Event()
+    real_write = rec.write
+    rec.write = lambda *a: (gate.wait(10), real_write(*a))[1]  # a disk that stalls
+    key = bus.key(NS, "camera/top/image")
+    samples = []
+    for i in range(20):
+        img = m.Image.from_array(np.full((48, 64, 3), i, np.uint8), stamp=float(i))
+        img.seq = i
+        samples.append(_Sample(key, *codec.encode(img)))
+    size = len(samples[0].attachment) + len(samples[0].payload)
+    sr = SessionRecorder(_Session(), rec, namespace=NS, max_backlog_bytes=5 * size)
+    sr.start()
+    with caplog.at_level("WARNING", logger="vmrt.recording"):
+        for s in samples:
+            sr._on_sample(s)
+    assert sr.dropped == {key: 15} and sr.max_backlog == 5
+    assert sum("dropping samples on" in r.getMessage() for r in caplog.records) == 1
+    gate.set()
+    sr.stop()
+    r = Recording(tmp_path / "slow.mcap")
+    assert [rm.message().seq for rm in r.messages(["camera/top/image"])] == [0, 1, 2, 3, 4]
+    assert r.recorder_stats()["dropped_backlog"] == {key: 15}
+    view = [c for c in summarize(r)["channels"] if c["role"] == "view"]
+    assert [(c["count"], c["dropped"]) for c in view] == [(5, 15)]

@@ -22,6 +22,8 @@ class RecorderParams(BaseModel):
     compression: Literal["zstd", "lz4", "none"] = "zstd"
     chunk_size: int = Field(4 * 1024 * 1024, gt=0, description="bytes per MCAP chunk (before compression)")
     flush_period_s: float = Field(1.0, gt=0, description="finish a chunk at least this often (bounds SIGKILL loss)")
+    max_backlog_mb: float = Field(1024.0, gt=0, description="samples waiting to be written at most (MB); past it "
+                                                            "new ones are dropped, counted in the file's statistics")
 
 
 @plugin(name="recorder", params=RecorderParams, early=True)
@@ -37,7 +39,7 @@ def recorder(node, params: RecorderParams):
     rec = Recorder(path, namespace=node.namespace, compression=params.compression, chunk_size=params.chunk_size,
                    metadata={"node": node.name})
     sr = SessionRecorder(session, rec, namespace=node.namespace, topics=params.topics, exclude=params.exclude,
-                         flush_period_s=params.flush_period_s)
+                         flush_period_s=params.flush_period_s, max_backlog_bytes=int(params.max_backlog_mb * 1e6))
     sr.start()
     node.log.info("recording %s to %s", ", ".join(params.topics), path)
     try:
@@ -46,5 +48,6 @@ def recorder(node, params: RecorderParams):
     finally:
         sr.stop()
         gaps = sum(s.gaps for s in rec.stats.values())
-        node.log.info("recorded %d messages on %d keys to %s (%d missing by seq, max backlog %d)",
-                      sr.received, len(rec.stats), path, gaps, sr.max_backlog)
+        node.log.info("recorded %d messages on %d keys to %s (%d missing by seq, %d dropped for a full backlog, "
+                      "max backlog %d messages / %.1f MB)", sr.received, len(rec.stats), path, gaps,
+                      sum(sr.dropped.values()), sr.max_backlog, sr.max_backlog_bytes_seen / 1e6)

@@ -91,6 +91,7 @@ class RecordingConfig(_Strict):
     exclude: list[str] = Field(default_factory=list)
     compression: Literal["zstd", "lz4", "none"] = "zstd"
     chunk_size: int = Field(4 * 1024 * 1024, gt=0)
+    max_backlog_mb: float = Field(1024.0, gt=0)
 
 
 class ViewConfig(_Strict):
@@ -120,7 +121,8 @@ class Config(_Strict):
             r = self.recording
             self.nodes.append(NodeConfig(name="recorder", plugin="recorder", restart="never",
                                          params={"path": r.path, "topics": r.topics, "exclude": r.exclude,
-                                                 "compression": r.compression, "chunk_size": r.chunk_size}))
+                                                 "compression": r.compression, "chunk_size": r.chunk_size,
+                                                 "max_backlog_mb": r.max_backlog_mb}))
         if self.view.enabled and "view" not in names:
             self.nodes.append(NodeConfig(name="view", plugin="live_view", params={"port": self.view.port}))
         return self

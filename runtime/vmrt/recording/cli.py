@@ -32,6 +32,9 @@ def record_command(
     duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
     compression: str = typer.Option("zstd", "--compression", help="zstd | lz4 | none"),
     chunk_size: int = typer.Option(4 * 1024 * 1024, "--chunk-size", help="Bytes per MCAP chunk."),
+    max_backlog_mb: float = typer.Option(1024.0, "--max-backlog-mb", min=1.0,
+                                         help="Samples waiting to be written at most (MB); past it new ones are "
+                                              "dropped and counted."),
     namespace: str = NamespaceOpt,
     connect: Optional[List[str]] = ConnectOpt,
 ) -> None:
@@ -44,7 +47,8 @@ def record_command(
     path = expand_path(str(output), namespace)
     rec = Recorder(path, namespace=namespace, compression=compression, chunk_size=chunk_size,
                    metadata={"node": "vmrt record"})
-    sr = SessionRecorder(session, rec, namespace=namespace, topics=list(keys or ["**"]), exclude=list(exclude or []))
+    sr = SessionRecorder(session, rec, namespace=namespace, topics=list(keys or ["**"]), exclude=list(exclude or []),
+                         max_backlog_bytes=int(max_backlog_mb * 1e6))
     stop = threading.Event()
     old = _stop_on_signals(stop)
     try:
@@ -57,7 +61,10 @@ def record_command(
         for s, h in old.items():
             signal.signal(s, h)
     gaps = sum(s.gaps for s in rec.stats.values())
-    out.print(f"[vmrt] {path}: {sr.received} messages on {len(rec.stats)} keys, {gaps} missing by seq", markup=False)
+    dropped = sum(sr.dropped.values())
+    out.print(f"[vmrt] {path}: {sr.received} messages on {len(rec.stats)} keys, {gaps} missing by seq"
+              + (f", {dropped} dropped by the recorder (backlog over {max_backlog_mb:g} MB)" if dropped else ""),
+              markup=False)
 
 
 def replay_command(
@@ -136,13 +143,14 @@ def info_command(file: Path = typer.Argument(..., help="The MCAP recording."),
               f"namespace {info['namespace'] or '?'}, {info['messages']} messages, duration {dur:.3f} s, "
               f"{info['size_bytes'] / 1e6:.1f} MB")
     t = Table(title="channels")
-    for c in ("topic", "vmrt type", "schema", "encoding", "count", "Hz", "missing (seq)"):
-        t.add_column(c, justify="right" if c in ("count", "Hz", "missing (seq)") else "left")
+    numbers = ("count", "Hz", "missing (seq)", "dropped (backlog)")
+    for c in ("topic", "vmrt type", "schema", "encoding") + numbers:
+        t.add_column(c, justify="right" if c in numbers else "left")
     for c in info["channels"]:
         if c["role"] == "exact" and not all_:
             continue
         t.add_row(c["topic"], c["type"], c["schema"], c["message_encoding"], str(c["count"]), f"{c['hz']:.2f}",
-                  "" if c["missing"] is None else str(c["missing"]))
+                  "" if c["missing"] is None else str(c["missing"]), "" if c["dropped"] is None else str(c["dropped"]))
     out.print(t)
 
 
@@ -150,14 +158,15 @@ def summarize(rec) -> dict:
     """What ``vmrt bag info`` shows, as a dict."""
     t0, t1 = rec.time_range()
     dur = max(0.0, (t1 - t0) / 1e9)
-    stats = (rec.recorder_stats() or {}).get("keys", {})
+    rstats = rec.recorder_stats() or {}
+    stats, dropped = rstats.get("keys", {}), rstats.get("dropped_backlog", {})
     chans = []
     for c in sorted(rec.channels.values(), key=lambda c: c.topic):
         missing = stats.get(c.key, {}).get("gaps") if c.role == "view" else None
         chans.append({"topic": c.topic, "role": c.role, "key": c.key, "type": c.type, "schema": c.schema,
                       "schema_encoding": c.schema_encoding, "message_encoding": c.message_encoding,
                       "count": c.count, "hz": (c.count - 1) / dur if dur > 0 and c.count > 1 else 0.0,
-                      "missing": missing})
+                      "missing": missing, "dropped": dropped.get(c.key, 0) if c.role == "view" else None})
     return {"path": str(rec.path), "finalized": rec.finalized, "namespace": rec.namespace,
             "messages": sum(c.count for c in rec.channels.values() if c.role == "exact"),
             "duration_s": dur, "start_ns": t0, "end_ns": t1, "size_bytes": rec.path.stat().st_size,

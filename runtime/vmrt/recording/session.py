@@ -2,7 +2,10 @@
 
 - :class:`SessionRecorder`: subscribes to key expressions; the Zenoh callback only
   queues ``(key, attachment, payload, receive time)``; one writer thread transcodes and
-  writes, so a slow chunk compression never stalls reception.
+  writes, so a slow chunk compression never stalls reception. The queue holds at most
+  ``max_backlog_bytes``: past that (a disk or a compression that cannot keep up), new
+  samples are dropped, counted per key, logged once per key and written into the file's
+  statistics, instead of memory growing until the machine swaps.
 - :class:`Replayer`: publishes a recording's messages back on their keys, header and
   payload byte for byte as recorded (``seq`` and ``stamp`` included), at the recorded
   log-time spacing divided by ``rate``. A recording that holds the session ``clock``
@@ -27,6 +30,7 @@ from vmrt.recording.writer import Recorder
 log = logging.getLogger("vmrt.recording")
 
 CLOCK = "clock"
+DEFAULT_MAX_BACKLOG_BYTES = 1 << 30  # 1 GiB: ~20 s of 640 x 480 RGB at 30 Hz plus the rest
 
 
 def full_key(namespace: str, pattern: str) -> str:
@@ -37,21 +41,30 @@ class SessionRecorder:
     """Record ``topics`` (key patterns relative to the namespace) minus ``exclude``."""
 
     def __init__(self, session, recorder: Recorder, *, namespace: str, topics: list[str] | None = None,
-                 exclude: list[str] | None = None, flush_period_s: float = 1.0) -> None:
+                 exclude: list[str] | None = None, flush_period_s: float = 1.0,
+                 max_backlog_bytes: int = DEFAULT_MAX_BACKLOG_BYTES) -> None:
         self.session = session
         self.recorder = recorder
         self.namespace = namespace
         self.topics = list(topics or ["**"])
         self.exclude = list(exclude or [])
         self.flush_period_s = flush_period_s
+        self.max_backlog_bytes = max_backlog_bytes
         self._q: queue.SimpleQueue = queue.SimpleQueue()
         self._subs: list = []
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._loop, name="vmrt-recorder", daemon=True)
         self.received = 0
         self.excluded = 0
-        self.max_backlog = 0
-        self._pending = 0
+        #: key -> samples dropped because the backlog was full
+        self.dropped: dict[str, int] = {}
+        self.max_backlog = 0  # messages
+        self.max_backlog_bytes_seen = 0
+        # queued by the callbacks (under _qlock: Zenoh may call from several threads),
+        # written by the writer thread (its only writer): the backlog is the difference
+        self._queued = self._queued_bytes = 0
+        self._done = self._done_bytes = 0
+        self._qlock = threading.Lock()
         self.error: BaseException | None = None
 
     def start(self) -> None:
@@ -61,9 +74,22 @@ class SessionRecorder:
 
     def _on_sample(self, sample) -> None:
         t = time.time_ns()
-        att = sample.attachment
-        self._q.put((str(sample.key_expr), att.to_bytes() if att is not None else b"", sample.payload.to_bytes(), t))
-        self._pending += 1
+        att, pay = sample.attachment, sample.payload
+        n = len(pay) + (len(att) if att is not None else 0)
+        with self._qlock:
+            backlog = self._queued_bytes - self._done_bytes
+            if backlog + n > self.max_backlog_bytes and self._queued > self._done:
+                key = str(sample.key_expr)
+                k = self.dropped[key] = self.dropped.get(key, 0) + 1
+                if k == 1:
+                    log.warning("recorder: backlog over %.0f MB, dropping samples on %s (writing cannot keep up; "
+                                "counted in the file's statistics)", self.max_backlog_bytes / 1e6, key)
+                return
+            self._queued += 1
+            self._queued_bytes += n
+            self.max_backlog = max(self.max_backlog, self._queued - self._done)
+            self.max_backlog_bytes_seen = max(self.max_backlog_bytes_seen, backlog + n)
+        self._q.put((str(sample.key_expr), att.to_bytes() if att is not None else b"", pay.to_bytes(), t))
 
     def _wanted(self, key: str, cache: dict[str, bool]) -> bool:
         ok = cache.get(key)
@@ -83,14 +109,14 @@ class SessionRecorder:
                 except queue.Empty:
                     item = None
                 if item is not None:
-                    self._pending -= 1
-                    self.max_backlog = max(self.max_backlog, self._pending + 1)
                     key, att, pay, t = item
                     if self._wanted(key, cache):
                         self.recorder.write(key, att, pay, t)
                         self.received += 1
                     else:
                         self.excluded += 1
+                    self._done += 1
+                    self._done_bytes += len(att) + len(pay)
                 now = time.monotonic()
                 if now - last_flush >= self.flush_period_s:
                     self.recorder.flush()
@@ -112,6 +138,7 @@ class SessionRecorder:
         self._stop.set()
         if self._thread.is_alive():
             self._thread.join()
+        self.recorder.dropped.update(self.dropped)
         self.recorder.close()
         if self.error is not None:
             raise self.error

@@ -103,6 +103,7 @@ class Recorder:
         self._tf: int | None = None
         self.stats: dict[str, SeqStats] = {}
         self.errors: dict[str, int] = {}  # key -> undecodable messages (not recorded)
+        self.dropped: dict[str, int] = {}  # key -> messages the recorder dropped (backlog full)
         self.bytes_in = 0
         self.closed = False
 
@@ -181,7 +182,8 @@ class Recorder:
             self._file.flush()
 
     def stats_json(self) -> dict:
-        return {"keys": {k: vars(s) for k, s in self.stats.items()}, "undecodable": dict(self.errors)}
+        return {"keys": {k: vars(s) for k, s in self.stats.items()}, "undecodable": dict(self.errors),
+                "dropped_backlog": dict(self.dropped)}
 
     def close(self) -> None:
         """Write the per-key statistics, the summary and the footer; close the file."""
