@@ -166,8 +166,9 @@ def test_image_array_with_padded_rows():
 def test_reader_and_writer_are_decode_header_and_encode(msg):
     """The per-type reader/writer a node binds to a port give what the generic calls give."""
     cls = type(msg)
-    assert codec.writer(cls)(msg) == codec.encode(msg)
-    header, payload = codec.encode(msg)
+    header, payload = codec.writer(cls)(msg)
+    assert header == codec._pack(msg, with_blob=False)  # as a fresh msgpack packer writes it
+    assert header.startswith(codec.header_prefix(cls))
     got = codec.reader(cls)(header, "vmrt/x/key")
     assert type(got) is cls
     assert codec.attach_payload(got, payload) == msg
@@ -184,3 +185,13 @@ def test_reader_says_what_is_wrong_as_decode_header_does():
                          (msgpack.packb(["vmrt.Image", 1, [0.0]]), "fields, the header holds 1")]:
         with pytest.raises(DecodeError, match=f"vmrt/x/key: .*{text}"):
             read(header, "vmrt/x/key")
+
+
+def test_reader_of_an_unregistered_subclass_takes_the_long_way():
+    class MyEvent(m.Event):  # not registered: its TYPE is still vmrt.Event
+        pass
+
+    assert codec.header_prefix(MyEvent) is None
+    with pytest.raises(DecodeError, match="vmrt/x/key: expected vmrt.Event"):
+        codec.reader(MyEvent)(codec.encode(m.Event())[0], "vmrt/x/key")
+    assert type(codec.reader(m.Event)(codec.encode(m.Event())[0], "k")) is m.Event

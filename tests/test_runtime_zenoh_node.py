@@ -71,16 +71,15 @@ def _queue_sink(node, params):  # pragma: no cover - driven by the test
 
 
 def test_wrong_type_and_garbage_are_counted_not_delivered(session):
-    node = ZenohNode(_queue_sink, "sink", session, namespace="t")
+    node = ZenohNode(_sink, "sink", session, namespace="t")
     try:
         key = bus.key("t", "camera/top/image")
         header, payload = codec.encode(m.Path(nodes=[1]))
         session.put(key, payload, attachment=header)  # a vmrt message, but not an Image
         session.put(key, b"\x00" * 10)  # no header at all
         session.put(key, b"", attachment=codec.encode(m.Image.from_array(np.zeros((4, 4, 3), np.uint8)))[0])
-        assert _wait(lambda: node.received.get("camera/top/image", 0) == 3)
-        events = node.poll()  # samples are decoded when the loop takes them
-        assert node.decode_errors == {key: 2}
+        assert _wait(lambda: node.decode_errors.get(key, 0) == 2 and node.received.get("camera/top/image") == 1)
+        events = node.poll()
         # the header-only image decodes but its (empty) pixels are not an image: array() says so
         assert len(events) == 1 and events[0].value.data == b""
         with pytest.raises(Exception, match="do not hold"):
@@ -113,22 +112,63 @@ class _FakeSample:  # what ZenohNode reads of a zenoh.Sample
 
 
 def test_an_arrival_is_finished_on_the_node_thread_whoever_decoded_its_header(session):
-    """Zenoh's thread delivers a sample first and decodes its header after (overlapping the
-    loop's wake-up); the loop may take it before or after: the result is the same."""
+    """Zenoh's thread queues a sample of the input's type first and decodes its header after
+    (overlapping the loop's wake-up); the loop may take it before or after: same result."""
     node = ZenohNode(_queue_sink, "sink", session, namespace="t")
     try:
         img = m.Image.from_array(np.arange(48, dtype=np.uint8).reshape(4, 4, 3), stamp=2.5)
         img.seq = 7
         header, payload = codec.encode(img)
-        early = node._decode("image", [_FakeSample(header, payload), None])  # header not decoded yet
-        late = node._decode("image", [_FakeSample(header, payload), codec.reader(m.Image)(header, "here")])
-        for got in (early, late):
+        key = bus.key("t", "camera/top/image")
+
+        def arrival(h, p=b""):
+            s = _FakeSample(h, p)
+            s.key_expr = key
+            return [s, h]
+
+        early = node._decode("image", arrival(header, payload))  # header not decoded yet
+        late = arrival(header, payload)
+        node._resolve("image", late)  # as Zenoh's thread does after queueing it
+        for got in (early, node._decode("image", late)):
             assert (got.stamp, got.seq, got.K) == (2.5, 7, img.K)
             assert np.array_equal(got.array(), img.array())
+        bad = arrival(codec.encode(m.Path(nodes=[1]))[0])
+        node._resolve("image", bad)  # Zenoh's thread finds the error first ...
+        assert node._decode("image", bad) is None  # ... and the loop does not count it again
+        assert node._decode("image", arrival(b"")) is None  # no header at all
+        assert node.decode_errors == {key: 2}
+    finally:
+        node.close()
+
+
+def test_a_bad_sample_never_pushes_a_good_one_out_of_a_latest_only_queue(session):
+    node = ZenohNode(_sink, "sink", session, namespace="t")  # queue=1
+    try:
         key = bus.key("t", "camera/top/image")
-        bad = DecodeError(f"{key}: expected vmrt.Image, got vmrt.Path")
-        assert node._decode("image", [_FakeSample(b"x", b""), bad]) is None
-        assert node._decode("image", [_FakeSample(None, b""), None]) is None  # no header at all
-        assert node.decode_errors == {key: 2}  # counted on the node's thread, once each
+        img = m.Image.from_array(np.full((4, 4, 3), 5, np.uint8))
+        img.seq = 5
+        session.put(key, codec.encode(img)[1], attachment=codec.encode(img)[0])
+        session.put(key, b"", attachment=codec.encode(m.Path(nodes=[1]))[0])  # wrong type
+        session.put(key, b"\x00" * 10)  # no header
+        assert _wait(lambda: node.decode_errors.get(key, 0) == 2)  # counted on arrival, before any poll
+        events = node.poll()
+        assert [e.value.seq for e in events] == [5] and not node.dropped
+    finally:
+        node.close()
+
+
+@plugin(name="test_two_inputs", inputs={"a": Input("x/ev", m.Event, queue=4), "b": Input("x/ev", m.Event, queue=4)})
+def _two_inputs(node, params):  # pragma: no cover - driven by the test
+    pass
+
+
+def test_dropped_counts_per_key_over_the_inputs_on_it(session):
+    node = ZenohNode(_two_inputs, "two", session, namespace="t")
+    try:
+        h, p = codec.encode(m.Event(kind="x"))
+        session.put(bus.key("t", "x/ev"), p, attachment=h)
+        assert _wait(lambda: node.received.get("x/ev", 0) == 2)
+        assert sorted(e.name for e in node.poll()) == ["a", "b"]
+        assert node.dropped == {} and node.dropped["x/ev"] == 0
     finally:
         node.close()

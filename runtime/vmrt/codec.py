@@ -175,16 +175,18 @@ def reader(cls: type[Message]) -> Callable[[bytes, object], Message]:
     names = _order(cls, False)[0]
     n, type_name, version = len(names), cls.TYPE, cls.VERSION
     new, unpackb, hook = cls.__new__, msgpack.unpackb, _ext_hook
+    fast = REGISTRY.get(type_name) is cls  # else (a class not registered under its TYPE) always the long way
 
     def read(header: bytes, where: object) -> Message:
-        try:
-            name, ver, values = unpackb(header, ext_hook=hook, raw=False, strict_map_key=False)
-            if name == type_name and ver == version and type(values) is list and len(values) == n:
-                msg = new(cls)
-                msg.__dict__.update(zip(names, values))  # as in _build
-                return msg
-        except Exception:
-            pass  # decode_header below names the problem
+        if fast:
+            try:
+                name, ver, values = unpackb(header, ext_hook=hook, raw=False, strict_map_key=False)
+                if name == type_name and ver == version and type(values) is list and len(values) == n:
+                    msg = new(cls)
+                    msg.__dict__.update(zip(names, values))  # as in _build
+                    return msg
+            except Exception:
+                pass  # decode_header below names the problem
         msg = decode_header(header, where=where)
         if not isinstance(msg, cls):
             raise DecodeError(f"{where}: expected {type_name}, got {msg.TYPE}")
@@ -193,12 +195,20 @@ def reader(cls: type[Message]) -> Callable[[bytes, object], Message]:
     return read
 
 
+def header_prefix(cls: type[Message]) -> bytes | None:
+    """The bytes every header of a ``cls`` message starts with (type name and version), for
+    a cheap check before decoding; None for a class not registered under its TYPE."""
+    if REGISTRY.get(cls.TYPE) is not cls:
+        return None
+    return b"\x93" + msgpack.packb(cls.TYPE) + msgpack.packb(cls.VERSION)  # a 3-element array, then its first two
+
+
 _WRITERS: dict[type, Callable[[Message], tuple[bytes, Any]]] = {}
 
 
 def writer(cls: type[Message]) -> Callable[[Message], tuple[bytes, Any]]:
-    """The encoder of ``cls`` messages: ``write(msg)`` is :func:`encode` without the
-    per-call lookups (a node binds one per output)."""
+    """The encoder of ``cls`` messages (what :func:`encode` calls): ``write(msg)`` is
+    ``encode(msg)`` without the type check and the lookup."""
     write = _WRITERS.get(cls)
     if write is not None:
         return write

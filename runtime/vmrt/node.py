@@ -74,6 +74,7 @@ class Node:
         self._outputs = {p: (o.type, self.keys[p]) for p, o in spec.outputs.items()}
         self.published: dict[str, int] = collections.defaultdict(int)
         self.received: dict[str, int] = collections.defaultdict(int)
+        self._deliverers = {p: self._deliverer(p) for p in spec.inputs}
         self.decode_errors: dict[str, int] = collections.defaultdict(int)
         self._stopping = threading.Event()
         self._waiting = False  # True while the loop blocks on an empty queue (MockNode syncs on it)
@@ -101,26 +102,39 @@ class Node:
 
     # -- receiving ----------------------------------------------------------------------
     def _deliver_input(self, port: str, item: Any) -> None:
-        """Called from transport threads with a message, or with the sample as it arrived
-        (see ZenohNode): the loop's thread then finishes it with :meth:`_decode` when it
-        takes it, so a sample dropped for a newer one (a full ``queue``) is never copied.
+        """Called from transport threads with a message, or with an arrival of the transport
+        (see ZenohNode: the sample and its header, decoded or not yet), which the loop's
+        thread finishes with :meth:`_decode` when it takes it: a sample dropped for a newer
+        one (a full ``queue``) is never copied."""
+        self._deliverers[port](item)
 
-        No lock: a deque's append (which drops the oldest when full) and popleft are
-        atomic, and each counter has one writer (see :attr:`dropped`)."""
-        self._pending[port].append(item)
-        self.received[self.keys[port]] += 1
-        self._tokens.put(self._input_tokens[port])
+    def _deliverer(self, port: str) -> Callable[[Any], None]:
+        """``deliver(item)`` for input ``port``, its lookups done once (it runs per sample).
+
+        No lock: a deque's append (which drops the oldest when full) and popleft are atomic.
+        ``received`` is counted on delivery (after the wake-up token: the loop is waking up
+        meanwhile), ``_taken`` by the loop; :attr:`dropped` is computed from them."""
+        append, put, token = self._pending[port].append, self._tokens.put, self._input_tokens[port]
+        received, key = self.received, self.keys[port]
+
+        def deliver(item: Any) -> None:
+            append(item)
+            put(token)
+            received[key] += 1
+
+        return deliver
 
     @property
-    def dropped(self) -> dict[str, int]:
-        """Input key -> messages dropped for newer ones (a full ``queue``): received,
-        minus taken by the loop, minus still waiting."""
-        out = {}
+    def dropped(self) -> collections.Counter:
+        """Input key -> messages dropped for newer ones (a full ``queue``): received, minus
+        taken by the loop, minus still waiting (over the inputs on that key)."""
+        out: collections.Counter = collections.Counter()
         for port, dq in self._pending.items():
-            k = self.keys[port]
-            n = self.received.get(k, 0) - self._taken[port] - len(dq)
-            if n > 0:
-                out[k] = n
+            out[self.keys[port]] -= self._taken[port] + len(dq)
+        for k in list(out):
+            out[k] += self.received.get(k, 0)
+            if out[k] <= 0:  # nothing dropped (or a delivery in progress)
+                del out[k]
         return out
 
     def _deliver_clock(self, t: float) -> None:
@@ -168,7 +182,7 @@ class Node:
                 except IndexError:
                     continue  # that message was dropped for a newer one
                 self._taken[arg] += 1
-                if not isinstance(msg, Message):  # as it arrived: finish it on this thread
+                if not isinstance(msg, Message):  # an arrival: finish it on this thread
                     msg = self._decode(arg, msg)
                     if msg is None:  # counted, logged once
                         continue
@@ -210,11 +224,12 @@ class Node:
         if not isinstance(msg, cls):
             raise VmrtError(f"node {self.name}: output {output!r} carries {cls.TYPE}, "
                             f"got {type(msg).__name__}")
-        msg.seq = seq = self.published[k]  # seq counts this output's messages from 0
+        seq = self.published[k]  # seq counts this output's messages from 0
+        self.published[k] = seq + 1
+        msg.seq = seq
         if not msg.stamp:
             msg.stamp = self.now()
         self._publish(k, msg)
-        self.published[k] = seq + 1
         return msg
 
     def publish_clock(self, t: float, realtime_factor: float = 1.0) -> None:
@@ -232,8 +247,8 @@ class Node:
 
     # -- transport hooks ----------------------------------------------------------------
     def _decode(self, port: str, item: Any) -> Message | None:
-        """The message in ``item``, as the transport delivered it to input ``port``, or None
-        if it is not one of the port's type (counted and logged once)."""
+        """The message of an arrival that the transport delivered to input ``port``, or None
+        if it is not one of the port's type (counted and logged once per key)."""
         raise NotImplementedError
 
     def _publish(self, key_suffix: str, msg: Message) -> None:
@@ -272,44 +287,64 @@ class ZenohNode(Node):
 
     def _subscribe(self, port_name: str) -> None:
         full = self._input_keys[port_name]
-        read = self._readers[port_name] = codec.reader(self.spec.inputs[port_name].type)
-        deliver = self._deliver_input
+        cls = self.spec.inputs[port_name].type
+        self._readers[port_name] = codec.reader(cls)
+        prefix = codec.header_prefix(cls)
+        deliver, resolve = self._deliverers[port_name], self._resolve
         # the clock must advance on arrival (timers), so it is decoded before it is delivered
         is_clock = self.keys[port_name] == CLOCK_KEY and self.clock.sim_time
+        early = prefix is not None and not is_clock
 
         def on_sample(sample) -> None:
-            # an arrival: [sample, its header's message | DecodeError | None = not decoded yet]
-            arrival = [sample, None]
-            if not is_clock:
-                deliver(port_name, arrival)  # the node's thread starts waking up now, ...
             att = sample.attachment
-            try:  # ... while the header is decoded here, on Zenoh's thread
-                arrival[1] = read(b"" if att is None else att.to_bytes(), full)
-            except DecodeError as e:
-                arrival[1] = e
-            if is_clock and (msg := self._decode(port_name, arrival)) is not None:
-                self._deliver_clock(msg.stamp)
-                deliver(port_name, msg)
+            # an arrival: [sample, header bytes, then the decoded header (see _resolve)]
+            arrival = [sample, b"" if att is None else att.to_bytes()]
+            if early and arrival[1].startswith(prefix):
+                # certainly this input's type: queue it now (the node's thread starts waking
+                # up), and decode the header meanwhile, here on Zenoh's thread
+                deliver(arrival)
+                resolve(port_name, arrival)
+            elif is_clock:
+                if (msg := self._decode(port_name, arrival)) is not None:
+                    self._deliver_clock(msg.stamp)
+                    deliver(msg)
+            elif isinstance(resolve(port_name, arrival), Message):  # a subtype, say: decoded first
+                deliver(arrival)
+            # anything else was counted and logged by resolve, and never queued: a sample that
+            # is not of this input's type cannot push a good one out of a latest-only queue
 
         self._handles.append(self.session.declare_subscriber(full, on_sample))
 
+    def _resolve(self, port: str, arrival: list) -> Message | DecodeError:
+        """An arrival's header decoded, by whichever thread gets to it first (Zenoh's, or the
+        node's when it takes the sample sooner): each appends its result (list.append is
+        atomic), the first one appended is the result, and only its thread counts an error."""
+        if len(arrival) == 2:
+            sample, header = arrival[0], arrival[1]  # (not unpacked: the other thread may append)
+            try:
+                mine = self._readers[port](header, self._input_keys[port])
+            except DecodeError:
+                try:  # again, to name the sample's own key (the input's may be a pattern)
+                    mine = self._readers[port](header, sample.key_expr)
+                except DecodeError as e:
+                    mine = e.with_traceback(None)  # no frame kept alive (it holds the sample)
+            arrival.append(mine)
+            if arrival[2] is mine and isinstance(mine, DecodeError):
+                self._decode_failed(str(sample.key_expr), mine)
+        return arrival[2]
+
     def _decode(self, port: str, arrival: list) -> Message | None:
-        """The message of an arrival, its blob copied out of Zenoh's buffer (here, on the
-        node's thread, and only for a message the loop takes), or None (counted, logged)."""
-        key = self._input_keys[port]
-        sample, msg = arrival
-        try:
-            if msg is None:  # taken before Zenoh's thread had decoded the header
-                att = sample.attachment
-                msg = self._readers[port](b"" if att is None else att.to_bytes(), key)
-            elif type(msg) is DecodeError:
-                raise msg
-            if msg.BLOB:
-                setattr(msg, msg.BLOB, sample.payload.to_bytes())  # the one copy of the blob
-            elif len(sample.payload):
-                raise DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(sample.payload)} bytes")
-        except DecodeError as e:
-            self._decode_failed(key, e)
+        """The message of an arrival, its blob copied out of Zenoh's buffer (on the node's
+        thread, for a message the loop takes), or None (counted and logged once per key)."""
+        msg = self._resolve(port, arrival)
+        if isinstance(msg, DecodeError):
+            return None
+        payload = arrival[0].payload
+        if msg.BLOB:
+            setattr(msg, msg.BLOB, payload.to_bytes())  # the one copy of the blob
+        elif len(payload):
+            key = str(arrival[0].key_expr)
+            self._decode_failed(key, DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(payload)} bytes"))
             return None
         return msg
 
