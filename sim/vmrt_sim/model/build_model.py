@@ -282,6 +282,12 @@ def nao_description() -> tuple[list[Link], list[Frame]]:
         Frame("right_foot", "RFoot", (0, 0, -SOLE_DROP)),
         Frame("CameraTop_frame", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera))),
         Frame("CameraTop_optical_frame", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera @ R_CAMERA_OPTICAL))),
+        # the frames PlaCo's HumanoidRobot measures at load (leg spacing: trunk -> hip yaw;
+        # head: pan -> tilt -> camera), under the names it looks for
+        Frame("left_hip_yaw", "LPelvis", (0, 0, 0)),
+        Frame("head_base", "Neck", (0, 0, 0)),
+        Frame("head_pitch", "Head", (0, 0, 0)),
+        Frame("camera", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera @ R_CAMERA_OPTICAL))),
     ]
     return links, frames
 

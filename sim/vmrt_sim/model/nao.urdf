@@ -384,4 +384,24 @@
     <parent link="Head"/><child link="CameraTop_optical_frame"/>
     <origin xyz="0.05871 0 0.06364" rpy="-1.5917 1.27966e-18 -1.5708"/>
   </joint>
+  <link name="left_hip_yaw"/>
+  <joint name="left_hip_yaw_fixed" type="fixed">
+    <parent link="LPelvis"/><child link="left_hip_yaw"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
+  </joint>
+  <link name="head_base"/>
+  <joint name="head_base_fixed" type="fixed">
+    <parent link="Neck"/><child link="head_base"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
+  </joint>
+  <link name="head_pitch"/>
+  <joint name="head_pitch_fixed" type="fixed">
+    <parent link="Head"/><child link="head_pitch"/>
+    <origin xyz="0 0 0" rpy="0 0 0"/>
+  </joint>
+  <link name="camera"/>
+  <joint name="camera_fixed" type="fixed">
+    <parent link="Head"/><child link="camera"/>
+    <origin xyz="0.05871 0 0.06364" rpy="-1.5917 1.27966e-18 -1.5708"/>
+  </joint>
 </robot>

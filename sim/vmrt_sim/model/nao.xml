@@ -37,6 +37,7 @@
         <joint name="HeadYaw" axis="0 0 1" range="-2.08567 2.08567"/>
         <inertial pos="-1e-05 0 -0.02742" mass="0.07842" diaginertia="1.603e-05 1.704e-05 5.534e-06"/>
         <geom class="visual" type="capsule" size="0.015" fromto="0 0 -0.03 0 0 0" material="grey"/>
+        <site name="head_base" pos="0 0 0" quat="1 0 0 0"/>
         <body name="Head" pos="0 0 0">
           <joint name="HeadPitch" axis="0 1 0" range="-0.671952 0.514872"/>
           <inertial pos="-0.00112 0 0.05258" mass="0.60533" diaginertia="0.0009578 0.0008168 0.000985"/>
@@ -47,12 +48,15 @@
           <camera name="CameraTop" pos="0.05871 0 0.06364" xyaxes="0 -1 0 0.0208985 0 0.999782" fovy="47.64" resolution="640 480"/>
           <site name="CameraTop_frame" pos="0.05871 0 0.06364" quat="0.999945 0 0.0104498 0"/>
           <site name="CameraTop_optical_frame" pos="0.05871 0 0.06364" quat="0.494748 -0.505198 0.505198 -0.494748"/>
+          <site name="head_pitch" pos="0 0 0" quat="1 0 0 0"/>
+          <site name="camera" pos="0.05871 0 0.06364" quat="0.494748 -0.505198 0.505198 -0.494748"/>
         </body>
       </body>
       <body name="LPelvis" pos="0 0.05 -0.085">
         <joint name="LHipYawPitch" axis="0 0.707106 -0.707106" range="-1.14529 0.740718"/>
         <inertial pos="-0.00781 0.01114 0.02661" mass="0.06981" diaginertia="2.34e-05 4.76e-05 4.97e-05"/>
         <geom class="visual" type="sphere" size="0.022" pos="0 0 0" material="grey"/>
+        <site name="left_hip_yaw" pos="0 0 0" quat="1 0 0 0"/>
         <body name="LHip" pos="0 0 0">
           <joint name="LHipRoll" axis="1 0 0" range="-0.379435 0.79046"/>
           <inertial pos="-0.01549 0.00029 -0.00515" mass="0.14053" diaginertia="2.384e-05 6.082e-05 5.437e-05"/>
