@@ -373,7 +373,7 @@ def test_status_table_renders():
     console.print(L.table())
     text = console.export_text()
     assert "sim time 12.5 s" in text and "x0.98 real time" in text
-    for col in ("node", "pid", "state", "restarts", "out msg/s", "in msg/s"):
+    for col in ("node", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs"):
         assert col in text
     assert "ticker" in text and "pending" in text
 

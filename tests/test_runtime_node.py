@@ -54,6 +54,7 @@ def test_latest_only_queue_drops_oldest():
     node.run_until_idle()
     assert [e.data["i"] for e in node.sent["y"]] == [9]
     assert node.dropped["x"] == 9
+    assert node.status().dropped == {"x": 9}  # reported in the node's status (the table's "dropped")
 
 
 def test_send_checks_port_and_type():

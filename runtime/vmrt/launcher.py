@@ -238,16 +238,18 @@ class Launcher:
         if self.sim_clock is not None:
             title += f" · sim time {self.sim_clock[0]:.1f} s · x{self.sim_clock[1]:.2f} real time"
         t = Table(title=title, expand=False)
-        for col in ("node", "plugin", "pid", "state", "restarts", "out msg/s", "in msg/s", "bad msgs"):
-            t.add_column(col, justify="right" if col in ("pid", "restarts", "out msg/s", "in msg/s", "bad msgs") else "left")
+        numbers = ("pid", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs")
+        for col in ("node", "plugin", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs"):
+            t.add_column(col, justify="right" if col in numbers else "left")
         with self._lock:
             for n in self.nodes.values():
                 st_style = {"running": "green", "remote up": "green", "failed": "red", "remote down": "red",
                             "backoff": "yellow"}.get(n.state, "")
                 bad = sum(n.status.decode_errors.values()) if n.status else 0
+                dropped = sum(n.status.dropped.values()) if n.status else 0  # by latest-only inputs, say
                 t.add_row(Text(n.cfg.name, style=n.colour), n.cfg.plugin, str(n.pid or "-"),
                           Text(n.state if n.state != "exited" else f"exited ({n.exit_code})", style=st_style),
-                          str(n.restarts), f"{n.rate_out:.1f}", f"{n.rate_in:.1f}", str(bad))
+                          str(n.restarts), f"{n.rate_out:.1f}", f"{n.rate_in:.1f}", str(dropped), str(bad))
         return t
 
     # -- the main loop ------------------------------------------------------------------

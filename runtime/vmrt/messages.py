@@ -123,7 +123,7 @@ class Clock(Message):
     realtime_factor: float = 1.0  # simulated seconds per wall second over the last second
 
 
-@message("vmrt.NodeStatus")
+@message("vmrt.NodeStatus", version=2)  # 2: dropped
 class NodeStatus(Message):
     """A node's health, once a second on ``@status/<node>``: what it sent and received."""
 
@@ -134,6 +134,7 @@ class NodeStatus(Message):
     published: dict[str, int] = field(default_factory=dict)  # key -> messages sent
     received: dict[str, int] = field(default_factory=dict)  # key -> messages received
     decode_errors: dict[str, int] = field(default_factory=dict)  # key -> undecodable payloads
+    dropped: dict[str, int] = field(default_factory=dict)  # input key -> dropped for newer (a full queue)
 
 
 @message("vmrt.Event")

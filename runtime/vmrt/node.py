@@ -243,7 +243,7 @@ class Node:
     def status(self, state: str = "running") -> NodeStatus:
         return NodeStatus(node=self.name, plugin=self.spec.name, pid=os.getpid(), state=state,
                           published=dict(self.published), received=dict(self.received),
-                          decode_errors=dict(self.decode_errors), stamp=self.now())
+                          decode_errors=dict(self.decode_errors), dropped=dict(self.dropped), stamp=self.now())
 
     # -- transport hooks ----------------------------------------------------------------
     def _decode(self, port: str, item: Any) -> Message | None:
