@@ -70,6 +70,11 @@ def test_wrong_field_count_version_and_nested():
     newer = msgpack.packb(["vmrt.Event", 99, []])
     with pytest.raises(DecodeError, match="version 99"):
         codec.decode(newer)
+    ndarray = msgpack.ExtType(1, msgpack.packb(["<i8", [2], b"\0" * 16], use_bin_type=True))
+    array_version = msgpack.packb(["vmrt.Event", ndarray, []], use_bin_type=True)
+    for read in (codec.decode, lambda h: codec.reader(m.Event)(h, "k")):
+        with pytest.raises(DecodeError, match="version"):
+            read(array_version)  # a version that is an array is a DecodeError, not a ValueError
     old_format = msgpack.packb({"t": "vmrt.Event", "v": 1, "f": {}})
     with pytest.raises(DecodeError, match="not a vmrt message header"):
         codec.decode(old_format)

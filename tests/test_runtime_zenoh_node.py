@@ -172,3 +172,35 @@ def test_dropped_counts_per_key_over_the_inputs_on_it(session):
         assert node.dropped == {} and node.dropped["x/ev"] == 0
     finally:
         node.close()
+
+
+@plugin(name="test_event_sink", inputs={"ev": Input("x/ev", m.Event, queue=1)})
+def _event_sink(node, params):  # pragma: no cover - driven by the test
+    pass
+
+
+def test_a_payload_on_a_type_without_blob_is_counted_on_arrival_and_not_queued(session):
+    node = ZenohNode(_event_sink, "ev", session, namespace="t")
+    try:
+        key = bus.key("t", "x/ev")
+        header, _ = codec.encode(m.Event(kind="good"))
+        session.put(key, b"", attachment=header)
+        session.put(key, b"junk", attachment=codec.encode(m.Event(kind="bad"))[0])
+        assert _wait(lambda: node.decode_errors.get(key, 0) == 1)
+        assert [e.value.kind for e in node.poll()] == ["good"]
+    finally:
+        node.close()
+
+
+def test_sim_time_follows_only_clock_messages(session):
+    node = ZenohNode(_event_sink, "ev", session, namespace="t", sim_time=True)
+    try:
+        key = bus.key("t", "clock")
+        h, p = codec.encode(m.Clock(stamp=2.0))
+        session.put(key, p, attachment=h)
+        assert _wait(lambda: node.now() == 2.0)
+        h, p = codec.encode(m.Event(kind="x", stamp=9.0))  # not a clock: time does not jump
+        session.put(key, p, attachment=h)
+        assert _wait(lambda: node.decode_errors.get(key, 0) == 1) and node.now() == 2.0
+    finally:
+        node.close()

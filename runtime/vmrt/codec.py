@@ -124,8 +124,8 @@ def _build(d: Any, where: object, *, with_blob: bool = False) -> Message:
     except (TypeError, ValueError, KeyError):
         cls, cls_version, names = _reader(d, where, with_blob)
         name, version, values = d
-    if version != cls_version:
-        raise DecodeError(f"{where}: {name} version {version} (this vmrt reads version {cls_version})")
+    if type(version) is not int or version != cls_version:
+        raise DecodeError(f"{where}: {name} version {version!r} (this vmrt reads version {cls_version})")
     if type(values) is not list or len(values) != len(names):
         raise DecodeError(f"{where}: {name} has {len(names)} fields, the header holds "
                           f"{len(values) if type(values) is list else 'none'}")

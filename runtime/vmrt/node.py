@@ -128,11 +128,12 @@ class Node:
     def dropped(self) -> collections.Counter:
         """Input key -> messages dropped for newer ones (a full ``queue``): received, minus
         taken by the loop, minus still waiting (over the inputs on that key)."""
+        received = dict(self.received)  # first: a delivery after it is not taken for a drop
         out: collections.Counter = collections.Counter()
         for port, dq in self._pending.items():
             out[self.keys[port]] -= self._taken[port] + len(dq)
         for k in list(out):
-            out[k] += self.received.get(k, 0)
+            out[k] += received.get(k, 0)
             if out[k] <= 0:  # nothing dropped (or a delivery in progress)
                 del out[k]
         return out
@@ -234,9 +235,9 @@ class Node:
 
     def publish_clock(self, t: float, realtime_factor: float = 1.0) -> None:
         """Publish the simulated time (the simulator's job); this node's clock follows it."""
-        msg = ClockMsg(stamp=t, seq=self.published[CLOCK_KEY], realtime_factor=realtime_factor)
-        self._publish(CLOCK_KEY, msg)
-        self.published[CLOCK_KEY] += 1
+        seq = self.published[CLOCK_KEY]
+        self.published[CLOCK_KEY] = seq + 1
+        self._publish(CLOCK_KEY, ClockMsg(stamp=t, seq=seq, realtime_factor=realtime_factor))
         if self.clock.sim_time:
             self._deliver_clock(t)
 
@@ -294,24 +295,28 @@ class ZenohNode(Node):
         # the clock must advance on arrival (timers), so it is decoded before it is delivered
         is_clock = self.keys[port_name] == CLOCK_KEY and self.clock.sim_time
         early = prefix is not None and not is_clock
+        has_blob = bool(cls.BLOB)
 
         def on_sample(sample) -> None:
             att = sample.attachment
             # an arrival: [sample, header bytes, then the decoded header (see _resolve)]
             arrival = [sample, b"" if att is None else att.to_bytes()]
-            if early and arrival[1].startswith(prefix):
-                # certainly this input's type: queue it now (the node's thread starts waking
-                # up), and decode the header meanwhile, here on Zenoh's thread
+            if early and arrival[1].startswith(prefix) and (has_blob or not len(sample.payload)):
+                # this input's type and version: queue it now (the node's thread starts
+                # waking up), and decode the header meanwhile, here on Zenoh's thread
                 deliver(arrival)
                 resolve(port_name, arrival)
             elif is_clock:
                 if (msg := self._decode(port_name, arrival)) is not None:
                     self._deliver_clock(msg.stamp)
                     deliver(msg)
-            elif isinstance(resolve(port_name, arrival), Message):  # a subtype, say: decoded first
-                deliver(arrival)
-            # anything else was counted and logged by resolve, and never queued: a sample that
-            # is not of this input's type cannot push a good one out of a latest-only queue
+            elif isinstance(msg := resolve(port_name, arrival), Message):  # a subtype, say: decoded first
+                if self._payload_fits(msg, sample):
+                    deliver(arrival)
+            # anything else was counted and logged, and never queued: a sample of another type
+            # or version, garbage, or a payload where the type has none cannot push a good
+            # message out of a latest-only queue (a header with the right type and version
+            # that then does not decode, a corrupt one, is queued first, and counted once)
 
         self._handles.append(self.session.declare_subscriber(full, on_sample))
 
@@ -321,11 +326,14 @@ class ZenohNode(Node):
         atomic), the first one appended is the result, and only its thread counts an error."""
         if len(arrival) == 2:
             sample, header = arrival[0], arrival[1]  # (not unpacked: the other thread may append)
+            read = self._readers[port]
             try:
-                mine = self._readers[port](header, self._input_keys[port])
+                mine = read(header, self._input_keys[port])
             except DecodeError:
-                try:  # again, to name the sample's own key (the input's may be a pattern)
-                    mine = self._readers[port](header, sample.key_expr)
+                mine = None
+            if mine is None:  # again, outside the except: to name the sample's own key
+                try:
+                    mine = read(header, sample.key_expr)
                 except DecodeError as e:
                     mine = e.with_traceback(None)  # no frame kept alive (it holds the sample)
             arrival.append(mine)
@@ -337,20 +345,25 @@ class ZenohNode(Node):
         """The message of an arrival, its blob copied out of Zenoh's buffer (on the node's
         thread, for a message the loop takes), or None (counted and logged once per key)."""
         msg = self._resolve(port, arrival)
-        if isinstance(msg, DecodeError):
+        if isinstance(msg, DecodeError) or not self._payload_fits(msg, arrival[0]):
             return None
-        payload = arrival[0].payload
         if msg.BLOB:
-            setattr(msg, msg.BLOB, payload.to_bytes())  # the one copy of the blob
-        elif len(payload):
-            key = str(arrival[0].key_expr)
-            self._decode_failed(key, DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(payload)} bytes"))
-            return None
+            setattr(msg, msg.BLOB, arrival[0].payload.to_bytes())  # the one copy of the blob
         return msg
+
+    def _payload_fits(self, msg: Message, sample: Any) -> bool:
+        """A type without a blob comes with an empty payload (else counted and logged)."""
+        if msg.BLOB or not len(sample.payload):
+            return True
+        key = str(sample.key_expr)
+        self._decode_failed(key, DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(sample.payload)} bytes"))
+        return False
 
     def _on_clock(self, sample) -> None:
         try:
             msg = bus.decode_sample(sample)
+            if not isinstance(msg, ClockMsg):
+                raise DecodeError(f"{sample.key_expr}: expected {ClockMsg.TYPE}, got {msg.TYPE}")
         except DecodeError as e:
             self._decode_failed(str(sample.key_expr), e)
             return
