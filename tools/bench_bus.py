@@ -143,6 +143,22 @@ def receive(mode: str, endpoint: str, out: str, total: int) -> None:
     session.close()
 
 
+def run_pair(script: str, receiver_args: list[str], sender_args: list[str], timeout: float) -> None:
+    """Run ``script --role receive ...`` and, once it listens, ``script --role send ...``,
+    each in its own process group; wait for both, kill (by group) what is left."""
+    rx = subprocess.Popen([sys.executable, script, "--role", "receive", *receiver_args], start_new_session=True)
+    time.sleep(0.8)
+    tx = subprocess.Popen([sys.executable, script, "--role", "send", *sender_args], start_new_session=True)
+    try:
+        tx.wait(timeout)
+        rx.wait(30)
+    finally:
+        for p in (tx, rx):
+            if p.poll() is None:
+                os.killpg(p.pid, 9)
+                p.wait()
+
+
 def run_once(mode: str, seconds: float, burst: int) -> dict:
     from vmrt.bus import free_tcp_port
 
@@ -150,20 +166,9 @@ def run_once(mode: str, seconds: float, burst: int) -> dict:
     n = int(seconds * 30)
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tf:
         out = tf.name
-    me = os.path.abspath(__file__)
-    rx = subprocess.Popen([sys.executable, me, "--role", "receive", "--mode", mode, "--endpoint", endpoint,
-                           "--out", out, "--total", str(n + burst)], start_new_session=True)
-    time.sleep(0.8)
-    tx = subprocess.Popen([sys.executable, me, "--role", "send", "--mode", mode, "--endpoint", endpoint,
-                           "--seconds", str(seconds), "--burst", str(burst)], start_new_session=True)
-    try:
-        tx.wait(seconds + 60)
-        rx.wait(30)
-    finally:
-        for p in (tx, rx):
-            if p.poll() is None:
-                os.killpg(p.pid, 9)
-                p.wait()
+    run_pair(os.path.abspath(__file__), ["--mode", mode, "--endpoint", endpoint, "--out", out, "--total", str(n + burst)],
+             ["--mode", mode, "--endpoint", endpoint, "--seconds", str(seconds), "--burst", str(burst)],
+             timeout=seconds + 60)
     with open(out) as f:
         d = json.load(f)
     os.unlink(out)
