@@ -22,6 +22,7 @@ from vmrt.recording.recover import recover
 from vmrt.recording.session import Replayer
 from vmrt.recording.writer import Recorder
 from vmrt.registry import discover
+from vmrt.testing import FakeSample
 
 ASSETS = Path(__file__).parent / "assets" / "recording"
 NS = "rectest"
@@ -360,22 +361,6 @@ def test_replay_start_and_topics(tmp_path):
     assert none.published == {}
 
 
-class _Bytes:  # what SessionRecorder reads of a zenoh.ZBytes
-    def __init__(self, b: bytes) -> None:
-        self.b = b
-
-    def to_bytes(self) -> bytes:
-        return self.b
-
-    def __len__(self) -> int:
-        return len(self.b)
-
-
-class _Sample:
-    def __init__(self, key: str, header: bytes, payload: bytes) -> None:
-        self.key_expr, self.attachment, self.payload = key, _Bytes(header), _Bytes(payload)
-
-
 class _Session:
     def declare_subscriber(self, key, callback):
         return type("Sub", (), {"undeclare": lambda self: None})()
@@ -398,7 +383,7 @@ def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
     for i in range(20):
         img = m.Image.from_array(np.full((48, 64, 3), i, np.uint8), stamp=float(i))
         img.seq = i
-        samples.append(_Sample(key, *codec.encode(img)))
+        samples.append(FakeSample(key, *codec.encode(img)))
     size = len(samples[0].attachment) + len(samples[0].payload)
     sr = SessionRecorder(_Session(), rec, namespace=NS, max_backlog_bytes=5 * size)
     sr.start()

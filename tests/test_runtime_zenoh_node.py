@@ -14,6 +14,7 @@ from vmrt import messages as m
 from vmrt.errors import DecodeError
 from vmrt.node import ZenohNode
 from vmrt.plugin import Input, plugin
+from vmrt.testing import FakeSample
 
 
 @plugin(name="test_sink", inputs={"image": Input("camera/top/image", m.Image, queue=1)})
@@ -26,6 +27,12 @@ def session():
     s = bus.open_session(bus.ZenohSettings(listen=[f"tcp/127.0.0.1:{bus.free_tcp_port()}"]))
     yield s
     s.close()
+
+
+def _put(session, key: str, msg: m.Message) -> None:
+    """Publish ``msg`` on ``key`` as a vmrt node does (header as the attachment)."""
+    header, payload = codec.encode(msg)
+    session.put(key, payload, attachment=header)
 
 
 def _wait(cond, timeout=5.0):
@@ -53,8 +60,7 @@ def test_latest_only_input_copies_only_the_image_it_delivers(session, monkeypatc
         for i in range(3):
             img = m.Image.from_array(np.full((48, 64, 3), i, np.uint8), stamp=float(i))
             img.seq = i
-            header, payload = codec.encode(img)
-            session.put(key, payload, attachment=header)
+            _put(session, key, img)
         assert _wait(lambda: node.received.get("camera/top/image", 0) == 3)
         events = node.poll()
         assert [e.value.seq for e in events] == [2]  # the newest; the two before were dropped
@@ -74,8 +80,7 @@ def test_wrong_type_and_garbage_are_counted_not_delivered(session):
     node = ZenohNode(_sink, "sink", session, namespace="t")
     try:
         key = bus.key("t", "camera/top/image")
-        header, payload = codec.encode(m.Path(nodes=[1]))
-        session.put(key, payload, attachment=header)  # a vmrt message, but not an Image
+        _put(session, key, m.Path(nodes=[1]))  # a vmrt message, but not an Image
         session.put(key, b"\x00" * 10)  # no header at all
         session.put(key, b"", attachment=codec.encode(m.Image.from_array(np.zeros((4, 4, 3), np.uint8)))[0])
         assert _wait(lambda: node.decode_errors.get(key, 0) == 2 and node.received.get("camera/top/image") == 1)
@@ -94,23 +99,6 @@ def test_shared_memory_setting_reaches_zenoh(on):
     assert json.loads(conf.get_json("transport/shared_memory/enabled")) is on
 
 
-class _FakeBytes:
-    def __init__(self, b: bytes) -> None:
-        self.b = b
-
-    def to_bytes(self) -> bytes:
-        return self.b
-
-    def __len__(self) -> int:
-        return len(self.b)
-
-
-class _FakeSample:  # what ZenohNode reads of a zenoh.Sample
-    def __init__(self, header: bytes | None, payload: bytes) -> None:
-        self.attachment = None if header is None else _FakeBytes(header)
-        self.payload = _FakeBytes(payload)
-
-
 def test_an_arrival_is_finished_on_the_node_thread_whoever_decoded_its_header(session):
     """Zenoh's thread queues a sample of the input's type first and decodes its header after
     (overlapping the loop's wake-up); the loop may take it before or after: same result."""
@@ -122,9 +110,7 @@ def test_an_arrival_is_finished_on_the_node_thread_whoever_decoded_its_header(se
         key = bus.key("t", "camera/top/image")
 
         def arrival(h, p=b""):
-            s = _FakeSample(h, p)
-            s.key_expr = key
-            return [s, h]
+            return [FakeSample(key, h, p), h]
 
         early = node._decode("image", arrival(header, payload))  # header not decoded yet
         late = arrival(header, payload)
@@ -147,8 +133,8 @@ def test_a_bad_sample_never_pushes_a_good_one_out_of_a_latest_only_queue(session
         key = bus.key("t", "camera/top/image")
         img = m.Image.from_array(np.full((4, 4, 3), 5, np.uint8))
         img.seq = 5
-        session.put(key, codec.encode(img)[1], attachment=codec.encode(img)[0])
-        session.put(key, b"", attachment=codec.encode(m.Path(nodes=[1]))[0])  # wrong type
+        _put(session, key, img)
+        _put(session, key, m.Path(nodes=[1]))  # wrong type
         session.put(key, b"\x00" * 10)  # no header
         assert _wait(lambda: node.decode_errors.get(key, 0) == 2)  # counted on arrival, before any poll
         events = node.poll()
@@ -165,8 +151,7 @@ def _two_inputs(node, params):  # pragma: no cover - driven by the test
 def test_dropped_counts_per_key_over_the_inputs_on_it(session):
     node = ZenohNode(_two_inputs, "two", session, namespace="t")
     try:
-        h, p = codec.encode(m.Event(kind="x"))
-        session.put(bus.key("t", "x/ev"), p, attachment=h)
+        _put(session, bus.key("t", "x/ev"), m.Event(kind="x"))
         assert _wait(lambda: node.received.get("x/ev", 0) == 2)
         assert sorted(e.name for e in node.poll()) == ["a", "b"]
         assert node.dropped == {} and node.dropped["x/ev"] == 0
@@ -183,8 +168,7 @@ def test_a_payload_on_a_type_without_blob_is_counted_on_arrival_and_not_queued(s
     node = ZenohNode(_event_sink, "ev", session, namespace="t")
     try:
         key = bus.key("t", "x/ev")
-        header, _ = codec.encode(m.Event(kind="good"))
-        session.put(key, b"", attachment=header)
+        _put(session, key, m.Event(kind="good"))
         session.put(key, b"junk", attachment=codec.encode(m.Event(kind="bad"))[0])
         assert _wait(lambda: node.decode_errors.get(key, 0) == 1)
         assert [e.value.kind for e in node.poll()] == ["good"]
@@ -196,11 +180,9 @@ def test_sim_time_follows_only_clock_messages(session):
     node = ZenohNode(_event_sink, "ev", session, namespace="t", sim_time=True)
     try:
         key = bus.key("t", "clock")
-        h, p = codec.encode(m.Clock(stamp=2.0))
-        session.put(key, p, attachment=h)
+        _put(session, key, m.Clock(stamp=2.0))
         assert _wait(lambda: node.now() == 2.0)
-        h, p = codec.encode(m.Event(kind="x", stamp=9.0))  # not a clock: time does not jump
-        session.put(key, p, attachment=h)
+        _put(session, key, m.Event(kind="x", stamp=9.0))  # not a clock: time does not jump
         assert _wait(lambda: node.decode_errors.get(key, 0) == 1) and node.now() == 2.0
     finally:
         node.close()

@@ -68,7 +68,6 @@ class Node:
         self._tokens: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = {n: collections.deque(maxlen=max(1, i.queue)) for n, i in spec.inputs.items()}
         self._taken = dict.fromkeys(spec.inputs, 0)  # per input: messages the loop took
-        self._input_tokens = {n: ("input", n) for n in spec.inputs}
         self._lock = threading.Lock()
         #: output port -> (message type, key suffix)
         self._outputs = {p: (o.type, self.keys[p]) for p, o in spec.outputs.items()}
@@ -114,7 +113,7 @@ class Node:
         No lock: a deque's append (which drops the oldest when full) and popleft are atomic.
         ``received`` is counted on delivery (after the wake-up token: the loop is waking up
         meanwhile), ``_taken`` by the loop; :attr:`dropped` is computed from them."""
-        append, put, token = self._pending[port].append, self._tokens.put, self._input_tokens[port]
+        append, put, token = self._pending[port].append, self._tokens.put, ("input", port)
         received, key = self.received, self.keys[port]
 
         def deliver(item: Any) -> None:
@@ -352,12 +351,16 @@ class ZenohNode(Node):
         return msg
 
     def _payload_fits(self, msg: Message, sample: Any) -> bool:
-        """A type without a blob comes with an empty payload (else counted and logged)."""
-        if msg.BLOB or not len(sample.payload):
+        """A type without a blob comes with an empty payload (codec.attach_payload's rule,
+        which copies nothing for such a type); else counted and logged."""
+        if msg.BLOB:
             return True
-        key = str(sample.key_expr)
-        self._decode_failed(key, DecodeError(f"{key}: {msg.TYPE} carries no payload, got {len(sample.payload)} bytes"))
-        return False
+        try:
+            codec.attach_payload(msg, sample.payload, where=sample.key_expr)
+        except DecodeError as e:
+            self._decode_failed(str(sample.key_expr), e)
+            return False
+        return True
 
     def _on_clock(self, sample) -> None:
         try:

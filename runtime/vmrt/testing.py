@@ -8,6 +8,7 @@ node.run_until_idle()            # runs the plugin until no event is left, then 
 assert node.sent["out"][0].vx == 0.2
 ```
 Time is simulated: :meth:`MockNode.advance` moves the session clock and fires timers.
+:class:`FakeSample` stands in for a Zenoh sample where a receiving path is tested alone.
 """
 
 from __future__ import annotations
@@ -114,3 +115,26 @@ class MockNode(Node):
             return self._services[key_suffix](request)
         except KeyError:
             raise VmrtError(f"MockNode: no scripted service at {key_suffix!r}") from None
+
+
+class FakeZBytes:
+    """What vmrt reads of a ``zenoh.ZBytes``: ``to_bytes()`` and ``len()``."""
+
+    def __init__(self, data: bytes) -> None:
+        self.data = data
+
+    def to_bytes(self) -> bytes:
+        return self.data
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+
+class FakeSample:
+    """What vmrt reads of a ``zenoh.Sample``: ``key_expr``, ``attachment`` (None when
+    ``header`` is None) and ``payload``."""
+
+    def __init__(self, key: str, header: bytes | None, payload: bytes = b"") -> None:
+        self.key_expr = key
+        self.attachment = None if header is None else FakeZBytes(header)
+        self.payload = FakeZBytes(payload)
