@@ -273,29 +273,98 @@ class Twist(Message):
 # --------------------------------------------------------------------------- perception
 
 
-@message("vmrt.Features")
+@message("vmrt.Features", version=2)  # 2: descriptors, tracked, image geometry
 class Features(Message):
-    """Image points (tracked or detected) of one camera frame, with stable ids."""
+    """The interest points of one camera frame (perception): positions, stable track ids,
+    descriptors of ``method`` computed at those positions, and the image they came from.
+
+    ``ids`` are stable across frames for a tracked point (pyramidal LK); ``tracked[i]`` is
+    False for a point detected in this frame. ``descriptors`` row i describes point i
+    (uint8 for binary methods such as ORB, float32 for SIFT); (N, 0) when not computed.
+    ``stamp`` is the image's stamp, ``image_seq`` its sequence number.
+    """
 
     frame_id: str = "camera_top"
     image_seq: int = 0  # seq of the image they were computed on
     method: str = ""
+    width: int = 0  # the image's size in pixels
+    height: int = 0
+    K: list[float] = field(default_factory=lambda: [0.0] * 9)  # the image's intrinsics
     points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # (N, 2) px
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
+    tracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (N,) from the previous frame
+    descriptors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.uint8))  # (N, D)
 
 
-@message("vmrt.ServoState")
+@message("vmrt.ServoState", version=2)  # 2: status, errors, image stamp, path
 class ServoState(Message):
-    """Path-following state (Algorithm 3): current key image, error (eq. 8), h(t) (eq. 7)."""
+    """Path-following state (Algorithm 3), one per servo iteration: the current key image
+    and its index in the path, the error of eq. (8), h(t) of eq. (7), the law's error.
 
+    ``status``: ``idle`` (no path) | ``following`` | ``holding`` (a bad frame: the last
+    reference decays) | ``arrived`` | ``lost``. ``image_stamp`` is the stamp of the image
+    the iteration used (latency = this message's stamp minus it, on the sim clock).
+    """
+
+    status: str = "idle"
     key_image: int = -1
     path_index: int = 0
     path_length: int = 0
+    path: list[int] = field(default_factory=list)
     epsilon_px: float = 0.0  # mean point error, eq. (8)
     h: float = 1.0  # transition function h(t), eq. (7)
-    n_points: int = 0
+    n_points: int = 0  # verified matches with the current key image
     below_threshold_count: int = 0  # consecutive iterations with epsilon < T_eps
+    iteration: int = 0  # servo iterations in the current subtask
+    t_norm: float = 0.0  # ||t|| of the current decomposition (units of the plane distance)
+    theta_deg: float = 0.0  # rotation angle to the current key image
     law: str = ""  # pbvs | ibvs
+    image_stamp: float = 0.0
+    text: str = ""
+
+
+@message("vmrt.FollowRequest")
+class FollowRequest(Message):
+    """What the servoing node is to follow: a visual path (key-image ids of ``memory``).
+
+    An empty ``path`` stops it (zero velocity). ``goal_id`` names the goal the path serves
+    (the mission's counter), so a progress report can be told from an older one.
+    """
+
+    path: list[int] = field(default_factory=list)
+    memory: str = ""  # the memory folder the ids refer to (checked against the node's)
+    goal_id: int = 0
+
+
+@message("vmrt.GotoRequest")
+class GotoRequest(Message):
+    """A navigation goal for the mission: a key-image id or a named place of the memory."""
+
+    target: str = ""
+
+
+@message("vmrt.MissionState")
+class MissionState(Message):
+    """The navigation mission (Algorithm 1): where it stands and how it ended.
+
+    ``stage``: ``idle`` | ``localizing`` | ``planning`` | ``following`` | ``recovering``
+    | ``done``. ``outcome`` is empty while running, else ``arrived`` or ``failed``
+    (``text`` says why). ``distance_left_images`` counts key images still to reach;
+    ``distance_left_cost`` is the eq. (1) cost of the rest of the path.
+    """
+
+    goal_id: int = 0
+    stage: str = "idle"
+    target: str = ""
+    target_id: int = -1
+    path: list[int] = field(default_factory=list)
+    key_image: int = -1
+    path_index: int = 0
+    distance_left_images: int = 0
+    distance_left_cost: float = 0.0
+    recoveries: int = 0
+    outcome: str = ""
+    text: str = ""
 
 
 # --------------------------------------------------------------------------- services
