@@ -6,9 +6,18 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from vmrt import messages as m
-from vmrt.locomotion.node_loop import WalkingNode, WalkingParams
 from vmrt.testing import MockNode
+from vmrt_plugins import walking_mpc, walking_placo
+from vmrt_plugins.walking import WalkingNode
 from vmrt_sim.model import JOINT_NAMES, STAND_POSTURE
+
+PLUGINS = {"mpc": walking_mpc, "placo": walking_placo}
+
+
+def _node(kind: str, **params) -> WalkingNode:
+    mod = PLUGINS[kind]
+    p = mod.run.params.model_validate(params)
+    return WalkingNode(mod.make_controller(p), p)
 
 
 @pytest.mark.parametrize("module", ["walking_mpc", "walking_placo"])
@@ -33,15 +42,30 @@ def test_plugin_publishes_joint_targets(module):
     assert np.all(np.isfinite(last.position))
 
 
-def test_unknown_qp_backend_is_an_error():
-    from vmrt.errors import VmrtError
+def test_unknown_qp_backend_is_a_params_error_naming_the_valid_ones():
+    import pydantic
 
-    with pytest.raises(VmrtError, match="unknown"):
-        WalkingNode("mpc", WalkingParams(qp_backend="gurobi"))
+    with pytest.raises(pydantic.ValidationError, match="'gurobi': not available .*piqp"):
+        walking_mpc.run.params.model_validate({"qp_backend": "gurobi"})
+
+
+def test_walking_placo_has_no_qp_backend():
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="qp_backend"):
+        walking_placo.run.params.model_validate({"qp_backend": "piqp"})
+    assert walking_placo.run.params.model_validate({"n_steps": 4}).n_steps == 4
+
+
+def test_rate_must_give_whole_ticks_per_gait_sample():
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="multiple of 10 Hz"):
+        walking_mpc.run.params.model_validate({"rate_hz": 33})
 
 
 def test_reference_timeout_steps_in_place_then_stands():
-    w = WalkingNode("mpc", WalkingParams())
+    w = _node("mpc")
     w.on_command(m.VelocityCommand(vx=0.1, wz=0.1), now=0.0)
     t = 0.0
     for _ in range(40):
@@ -64,10 +88,10 @@ def test_reference_timeout_steps_in_place_then_stands():
 @pytest.mark.parametrize("kind", ["mpc", "placo"])
 def test_closed_loop_over_messages_in_mujoco(kind):
     """Messages as the bus would carry them; the reference stops after 4 s."""
-    from vmrt.locomotion.simloop import MujocoWalk, make_controller
+    from vmrt_sim.walk import MujocoWalk
 
-    sim = MujocoWalk(make_controller(kind))  # the simulator side only
-    w = WalkingNode(kind, WalkingParams())
+    sim = MujocoWalk(_node(kind).controller)  # the simulator side only
+    w = _node(kind)
     d = sim.data
     names = [n for n, _ in sim.joints]
     for k in range(800):

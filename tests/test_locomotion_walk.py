@@ -9,14 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from vmrt.locomotion.simloop import MujocoWalk, make_controller
+from vmrt_plugins import walking_mpc, walking_placo
+from vmrt_sim.walk import MujocoWalk
 
 KINDS = ["mpc", "placo"]
 
 
 @pytest.fixture(scope="module", params=KINDS)
 def walk(request):
-    return MujocoWalk(make_controller(request.param))
+    mod = {"mpc": walking_mpc, "placo": walking_placo}[request.param]
+    return MujocoWalk(mod.make_controller(mod.run.params()))
 
 
 def _run(walk: MujocoWalk, cmd, seconds: float, settle: float = 2.0):

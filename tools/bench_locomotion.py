@@ -25,7 +25,18 @@ import numpy as np
 
 warnings.filterwarnings("ignore")
 
-BACKENDS = ["piqp", "qpsolvers:quadprog", "qpsolvers:daqp", "qpsolvers:osqp"]
+WANTED = ["piqp", "qpsolvers:quadprog", "qpsolvers:daqp", "qpsolvers:osqp"]
+
+
+def installed_backends() -> tuple[list[str], list[str]]:
+    """(the wanted backends installed here, the ones skipped because they are not)."""
+    from vmrt.locomotion.qp import available_backends
+
+    have = set(available_backends())
+    return [b for b in WANTED if b in have], [b for b in WANTED if b not in have]
+
+
+BACKENDS, SKIPPED = installed_backends()
 
 
 def bench_backends() -> dict:
@@ -74,9 +85,11 @@ SCENARIOS = [
 
 
 def bench_walk(kind: str, quick: bool) -> dict:
-    from vmrt.locomotion.simloop import MujocoWalk, make_controller
+    from vmrt_plugins import walking_mpc, walking_placo
+    from vmrt_sim.walk import MujocoWalk
 
-    walk = MujocoWalk(make_controller(kind))
+    mod = {"mpc": walking_mpc, "placo": walking_placo}[kind]
+    walk = MujocoWalk(mod.make_controller(mod.run.params()))
     out = {}
     ticks: list[float] = []
     replan: list[float] = []
@@ -116,6 +129,8 @@ def main() -> None:
     print(f"{'backend':<22}{'solve median ms':>16}{'solve p99 ms':>14}{'build+solve ms':>16}{'max step diff m':>17}")
     for b, r in bb["rows"].items():
         print(f"{b:<22}{r['median_ms']:>16.3f}{r['p99_ms']:>14.3f}{r['total_median_ms']:>16.3f}{r['max_step_diff_m']:>17.2e}")
+    for b in SKIPPED:
+        print(f"{b:<22}skipped: not installed here (pip install it to add the row)")
     walks = {k: bench_walk(k, quick) for k in ("mpc", "placo")}
     print()
     print("Walks in MuJoCo (dynamic), tracking error of the covered distance / angle (%)")
@@ -132,9 +147,10 @@ def main() -> None:
         "piqp_median_ms": round(bb["rows"]["piqp"]["median_ms"], 3),
         "piqp_p99_ms": round(bb["rows"]["piqp"]["p99_ms"], 3),
         "piqp_build_solve_median_ms": round(bb["rows"]["piqp"]["total_median_ms"], 3),
-        "quadprog_median_ms": round(bb["rows"]["qpsolvers:quadprog"]["median_ms"], 3),
-        "daqp_median_ms": round(bb["rows"]["qpsolvers:daqp"]["median_ms"], 3),
+        **{f"{b.split(':')[-1]}_median_ms": round(bb["rows"][b]["median_ms"], 3) for b in BACKENDS if b != "piqp"},
         "max_step_diff_m": max(r["max_step_diff_m"] for b, r in bb["rows"].items() if b != "qpsolvers:osqp"),
+        "vs_baseline": round(min(bb["rows"][b]["median_ms"] for b in BACKENDS if b != "piqp")
+                             / bb["rows"]["piqp"]["median_ms"], 3) if len(BACKENDS) > 1 else None,
         "mpc_tick_median_ms": round(walks["mpc"]["tick_median_ms"], 3),
         "mpc_tick_p99_ms": round(walks["mpc"]["tick_p99_ms"], 3),
         "mpc_plan_median_ms": round(walks["mpc"]["plan_median_ms"], 3),

@@ -1,4 +1,5 @@
-"""walking_mpc: the Herdt 2010 walking MPC (automatic footsteps, QP by piqp) + whole-body IK.
+"""walking_mpc: the Herdt 2010 walking MPC (automatic footsteps, a swappable QP solver) +
+PlaCo whole-body IK.
 
 Subscribes ``cmd/com_velocity`` (m.VelocityCommand, robot frame), ``joint_states``,
 optionally ``ground_truth/torso_pose`` (enables the velocity feedback) and
@@ -8,20 +9,40 @@ No reference for ``timeout`` s: steps in place, then stands. See docs/locomotion
 
 from __future__ import annotations
 
-from vmrt import messages as m
-from vmrt.locomotion.node_loop import WalkingParams, run_walking
-from vmrt.plugin import Input, Output, plugin
+from pydantic import Field, field_validator
 
-INPUTS = {
-    "cmd": Input("cmd/com_velocity", m.VelocityCommand, queue=1, doc="CoM velocity reference (eq. 4)"),
-    "joint_states": Input("joint_states", m.JointState, queue=1, doc="measured joints"),
-    "torso_pose": Input("ground_truth/torso_pose", m.Pose, queue=1, required=False, doc="trunk pose (optional)"),
-    "events": Input("sim/events", m.Event, required=False, doc="reset -> gait reset (optional)"),
-}
-OUTPUTS = {"joint_targets": Output("joint_targets", m.JointTargets, doc="position servo targets (rad)")}
+from vmrt.plugin import plugin
+
+from vmrt_plugins.walking import INPUTS, OUTPUTS, WalkingParams, nao_controller, run_walking
 
 
-@plugin(name="walking_mpc", inputs=INPUTS, outputs=OUTPUTS, params=WalkingParams)
-def run(node, params: WalkingParams) -> None:
+class MpcWalkingParams(WalkingParams):
+    """Parameters of ``walking_mpc``."""
+
+    qp_backend: str = Field("piqp", description="QP solver of the MPC: 'piqp', 'qpsolvers:<solver>' "
+                            "or a registered backend (`vmrt plugins` lists them)")
+
+    @field_validator("qp_backend")
+    @classmethod
+    def _installed(cls, v: str) -> str:
+        from vmrt.errors import VmrtError
+        from vmrt.locomotion.qp import check_backend_name
+
+        try:  # a typo is caught by `vmrt check`, not by a crash-looping node
+            check_backend_name(v)
+        except VmrtError as e:
+            raise ValueError(str(e)) from None
+        return v
+
+
+def make_controller(params: MpcWalkingParams):
+    """The Herdt MPC gait with ``params.qp_backend`` on the vmrt Nao."""
+    from vmrt.locomotion.gait import GaitParams, MpcGait
+
+    return nao_controller(MpcGait(GaitParams(dt=1.0 / params.rate_hz), backend=params.qp_backend), params)
+
+
+@plugin(name="walking_mpc", inputs=INPUTS, outputs=OUTPUTS, params=MpcWalkingParams)
+def run(node, params: MpcWalkingParams) -> None:
     """Velocity reference -> footsteps (MPC over a QP) -> joint targets (PlaCo IK)."""
-    run_walking(node, params, "mpc")
+    run_walking(node, params, make_controller(params))

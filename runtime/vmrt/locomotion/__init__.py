@@ -8,8 +8,10 @@
 - :mod:`.ik`     whole-body inverse kinematics with PlaCo (feet + CoM hard, trunk + posture soft).
 - :mod:`.placo_gait` the alternative pattern generator: PlaCo's footstep planner + walk.
 - :mod:`.controller` a 10 ms tick controller: velocity reference + measured state -> joint targets.
-- :mod:`.simloop` the controller driving the Nao scene in MuJoCo directly (tests, benchmark).
-- :mod:`.node_loop` the walking plugins' logic without the bus.
+
+The robot model is passed in (a URDF path and a standing posture): the walking plugins
+(``vmrt_plugins.walking``) build the controller on the simulator's Nao, and
+``vmrt_sim.walk.MujocoWalk`` drives one in MuJoCo without the bus (tests, benchmark).
 
 See docs/locomotion.md.
 

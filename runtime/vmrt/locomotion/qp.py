@@ -8,10 +8,16 @@ Problem (dense)::
 
 ``make_backend("piqp")`` uses piqp's native dense API (0.7: ``h_l <= Gx <= h_u``);
 ``make_backend("qpsolvers:<name>")`` any solver of qpsolvers (quadprog, daqp, osqp, ...).
+
+Backends are a registry, not an ``if`` chain: :func:`register_qp_backend` adds a name
+(a third-party package does it through the ``vmrt_qp_backends`` hook, see
+:mod:`vmrt.hookspecs`), :func:`register_qp_family` a ``prefix:<solver>`` family whose
+members it lists itself (qpsolvers' installed solvers).
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Protocol
 
 import numpy as np
@@ -99,17 +105,54 @@ class QpsolversBackend:
         return np.asarray(x)
 
 
-def available_backends() -> list[str]:
-    """Names accepted by :func:`make_backend` on this machine."""
+#: name -> factory of a backend
+QP_BACKENDS: dict[str, Callable[[], QPBackend]] = {"piqp": PiqpBackend}
+#: family prefix -> (factory of the member named after the colon, lister of the members installed)
+QP_FAMILIES: dict[str, tuple[Callable[[str], QPBackend], Callable[[], list[str]]]] = {}
+
+
+def _qpsolvers_installed() -> list[str]:
     import qpsolvers
 
-    return ["piqp"] + [f"qpsolvers:{s}" for s in qpsolvers.available_solvers]
+    return list(qpsolvers.available_solvers)
+
+
+QP_FAMILIES["qpsolvers"] = (QpsolversBackend, _qpsolvers_installed)
+
+
+def register_qp_backend(name: str, factory: Callable[[], QPBackend]) -> None:
+    """Make ``make_backend(name)`` return ``factory()`` (a name registered twice: the last wins)."""
+    if ":" in name:
+        raise VmrtError(f"qp backend name {name!r}: ':' is reserved for families (register_qp_family)")
+    QP_BACKENDS[name] = factory
+
+
+def register_qp_family(prefix: str, factory: Callable[[str], QPBackend], installed: Callable[[], list[str]]) -> None:
+    """Make ``make_backend(f"{prefix}:{member}")`` return ``factory(member)`` for the members
+    ``installed()`` lists."""
+    QP_FAMILIES[prefix] = (factory, installed)
+
+
+def available_backends() -> list[str]:
+    """Names accepted by :func:`make_backend` on this machine."""
+    names = list(QP_BACKENDS)
+    for prefix, (_, installed) in QP_FAMILIES.items():
+        names += [f"{prefix}:{s}" for s in installed()]
+    return names
+
+
+def check_backend_name(name: str) -> None:
+    """VmrtError naming the valid backends if ``name`` is not one (no solver is built)."""
+    if name not in available_backends():
+        raise VmrtError(f"qp backend {name!r}: not available (available: {', '.join(available_backends())})")
 
 
 def make_backend(name: str) -> QPBackend:
-    """Backend by config name: ``"piqp"`` or ``"qpsolvers:<solver>"``."""
-    if name == "piqp":
-        return PiqpBackend()
-    if name.startswith("qpsolvers:"):
-        return QpsolversBackend(name.split(":", 1)[1])
-    raise VmrtError(f"qp backend '{name}': unknown (available: {', '.join(available_backends())})")
+    """Backend by config name: ``"piqp"``, ``"qpsolvers:<solver>"`` or a registered one."""
+    if name in QP_BACKENDS:
+        return QP_BACKENDS[name]()
+    prefix, _, member = name.partition(":")
+    if member and prefix in QP_FAMILIES:
+        factory, _installed = QP_FAMILIES[prefix]
+        return factory(member)
+    raise VmrtError(f"qp backend {name!r}: unknown (available: {', '.join(available_backends())})")

@@ -1,6 +1,9 @@
-"""A MuJoCo loop for the walking controller (tests, benchmarks), no Zenoh, no sim node.
+"""A MuJoCo loop for a walking controller (tests, benchmarks), no Zenoh, no sim node.
 
-Loads ``vmrt_sim.model.SCENE_MJCF`` with mujoco directly, starts from the ``home``
+``MujocoWalk(controller)`` with, for example, the walking plugins' controller on this Nao:
+``vmrt_plugins.walking_mpc.make_controller(MpcWalkingParams())``.
+
+Loads the Nao scene (``vmrt_sim.model.SCENE_MJCF``) with mujoco directly, starts from the ``home``
 keyframe, and every control period (10 ms) feeds the measured joints and trunk pose to a
 :class:`WalkingController` and applies its joint targets to the position servos, stepping
 physics at the model's 2 ms timestep.
@@ -14,7 +17,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vmrt.locomotion.controller import ControllerParams, MeasuredState, WalkingController
+from vmrt.locomotion.controller import MeasuredState, WalkingController
 
 
 @dataclass
@@ -31,35 +34,12 @@ class WalkLog:
         return np.array(self.pose)
 
 
-def make_controller(kind: str = "mpc", backend: str = "piqp", params: ControllerParams | None = None,
-                    mpc_params=None, gait_params=None):
-    """A WalkingController on the vmrt Nao: ``kind`` "mpc" (Herdt MPC) or "placo" (PlaCo WPG)."""
-    from vmrt_sim.model import NAO_URDF, STAND_POSTURE
-
-    from vmrt.locomotion.ik import WholeBodyIK
-
-    if kind == "mpc":
-        from vmrt.locomotion.gait import GaitParams, MpcGait
-        from vmrt.locomotion.mpc import MpcParams
-
-        gait = MpcGait(gait_params or GaitParams(), mpc_params or MpcParams(), backend=backend)
-    elif kind == "placo":
-        from vmrt.locomotion.placo_gait import PlacoGait
-
-        gait = PlacoGait(str(NAO_URDF))
-    else:
-        from vmrt.errors import VmrtError
-
-        raise VmrtError(f"locomotion: unknown walking generator '{kind}' (mpc, placo)")
-    params = params or ControllerParams(velocity_gain=0.3)
-    return WalkingController(gait, WholeBodyIK(NAO_URDF, STAND_POSTURE), params, urdf=str(NAO_URDF))
-
-
 class MujocoWalk:
     """The Nao scene in MuJoCo driven by a WalkingController."""
 
     def __init__(self, controller: WalkingController):
         import mujoco
+
         from vmrt_sim.model import SCENE_MJCF
 
         self.mj = mujoco
