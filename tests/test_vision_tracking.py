@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
 from vmrt.vision import PointTracker
 from vmrt.vision.synthetic import textured_image
@@ -59,7 +60,112 @@ def test_given_points_and_bad_input(image):
     pts = np.array([[100.0, 100.0], [300.0, 200.0]], np.float32)
     t0 = tr.start(image, pts)
     assert t0.count == 2 and np.array_equal(t0.pts, pts)
-    with pytest.raises(VmrtError, match="differs"):
-        tr.update(image[:240])
     with pytest.raises(VmrtError, match=r"\(N, 2\)"):
         tr.start(image, np.zeros((3, 3)))
+
+
+def test_a_frame_of_another_size_restarts_tracking(image):
+    tr = PointTracker(max_corners=150)
+    t0 = tr.start(image)
+    t1 = tr.update(image[:240, :320])  # no error: tracking starts over on the new size
+    assert t1.count > 0 and not t1.status.any() and t1.n_redetected == t1.count
+    assert t1.ids.min() > t0.ids.max()
+    assert (t1.pts[:, 0] <= 319).all() and (t1.pts[:, 1] <= 239).all()
+    t2 = tr.update(_shift(image[:240, :320], 1.0, 0.0))
+    assert t2.status.sum() > 0.8 * t1.count  # and it tracks on at that size
+
+
+def test_tracks_stay_describable_inside_the_extractor_margin(image):
+    from vmrt.vision import make_extractor
+    from vmrt.vision.tracking import describe_points
+
+    ex = make_extractor(max_features=400)
+    tr = PointTracker(ex)
+    assert tr.margin == 31 and tr.subpixel
+    tracks = [tr.start(image)]
+    for k in range(1, 6):  # drift right: points reach the border margin and end there
+        tracks.append(tr.update(_shift(image, 6.0 * k, 0.0)))
+    for t in tracks:
+        assert 0 < t.count <= 400
+        assert (t.pts >= 31).all() and (t.pts[:, 0] <= 639 - 31).all() and (t.pts[:, 1] <= 479 - 31).all()
+    last = _shift(image, 30.0, 0.0)
+    idx, desc = describe_points(ex, last, tracks[-1].pts)
+    assert len(idx) == tracks[-1].count and desc.shape == (tracks[-1].count, 32) and desc.dtype == np.uint8
+    assert not np.isin(tracks[0].ids, tracks[-1].ids).all()  # some tracks ended at the margin
+
+
+@pytest.mark.parametrize("method,dim,dtype", [("gftt_orb", 32, np.uint8), ("gftt_sift", 128, np.float32)])
+def test_describe_points_computes_what_extract_computes(image, method, dim, dtype):
+    from vmrt.vision import make_extractor
+    from vmrt.vision.tracking import describe_points
+
+    ex = make_extractor(method)
+    f = ex.extract(image)
+    idx, desc = describe_points(ex, image, f.keypoints)
+    assert np.array_equal(idx, np.arange(len(f))) and desc.dtype == dtype and desc.shape == (len(f), dim)
+    assert np.array_equal(desc, f.descriptors)  # the same descriptors at the same points
+
+
+def test_describe_points_drops_border_points_and_says_which():
+    from vmrt.vision import make_extractor
+    from vmrt.vision.tracking import describe_points
+
+    img = textured_image(np.random.default_rng(5))
+    ex = make_extractor()
+    pts = np.array([[5.0, 5.0], [320.5, 240.25], [630.0, 100.0], [100.0, 200.0], [50.0, 470.0]], np.float32)
+    idx, desc = describe_points(ex, img, pts)
+    assert idx.tolist() == [1, 3] and desc.shape == (2, 32)
+    ref_idx, ref = describe_points(ex, img, pts[[1, 3]])
+    assert np.array_equal(desc, ref)
+    idx, desc = describe_points(ex, img, np.zeros((0, 2), np.float32))
+    assert idx.shape == (0,) and desc.shape == (0, 32)
+    with pytest.raises(VmrtError, match="orb"):
+        describe_points(make_extractor("orb"), img, pts)
+
+
+def test_start_detects_the_corners_the_extractor_finds(image):
+    from vmrt.vision import make_extractor
+
+    ex = make_extractor()  # what a key image gets: 300 corners, refined, described inside 31 px
+    f = ex.extract(image)
+    t = PointTracker(ex).start(image)
+    d = np.linalg.norm(f.keypoints[:, None, :] - t.pts[None, :, :], axis=2).min(axis=1)
+    assert np.mean(d < 0.01) > 0.9  # the same sub-pixel corners, up to the margin's effect
+
+
+def test_redetection_keeps_survivors_and_avoids_them(image):
+    tr = PointTracker(max_corners=200, min_tracks=180, min_distance=8.0)
+    t0 = tr.start(image)
+    changed = image.copy()
+    changed[:, 320:] = textured_image(np.random.default_rng(11))[:, 320:]  # the right half changes
+    t1 = tr.update(changed)
+    kept = t1.status
+    assert 0 < kept.sum() < t0.count and t1.n_redetected > 0 and t1.count <= 200
+    assert set(t1.ids[kept].tolist()) <= set(t0.ids.tolist())
+    new, old = t1.pts[~kept], t1.pts[kept]
+    gap = np.linalg.norm(new[:, None, :] - old[None, :, :], axis=2).min(axis=1)
+    assert gap.min() >= 8.0 - 1.0  # the disc mask is drawn on whole pixels
+    t2 = tr.update(changed)  # enough tracks now: no re-detection, the same ids
+    assert t2.n_redetected == 0 and np.array_equal(t2.ids, t1.ids)
+
+
+def test_the_number_of_tracks_is_bounded(image):
+    tr = PointTracker(max_corners=120, min_tracks=110)
+    counts = [tr.start(image).count]
+    for k in range(6):
+        img = image if k % 2 else textured_image(np.random.default_rng(20 + k))
+        counts.append(tr.update(img).count)
+    assert max(counts) <= 120 and min(counts) > 60
+    pts = np.random.default_rng(0).uniform(40, 400, (500, 2))
+    assert tr.start(image, pts).count == 120
+
+
+def test_bad_settings_are_refused():
+    with pytest.raises(VmrtError, match="min_tracks"):
+        PointTracker(max_corners=10, min_tracks=11)
+    with pytest.raises(VmrtError, match="min_tracks"):
+        PointTracker(min_tracks=0)
+    with pytest.raises(VmrtError, match="margin"):
+        PointTracker(margin=-1)
+    with pytest.raises(VmrtError, match="win_size"):
+        PointTracker(win_size=1)

@@ -3,9 +3,15 @@
 :class:`PointTracker` follows points with ``calcOpticalFlowPyrLK`` and keeps a track only if
 tracking it back from the new frame lands within ``fb_threshold_px`` of where it started
 (forward-backward check). When fewer than ``min_tracks`` survive, new Shi-Tomasi corners are
-detected away from the surviving tracks (at least ``min_distance`` px) and get new ids.
-Every track has a stable integer id, so a caller can keep the correspondence of each track
-with a key-image point across frames.
+detected away from the surviving tracks (at least ``min_distance`` px) and get new ids; at
+most ``max_corners`` tracks are alive at any time. Every track has a stable integer id, so a
+caller can keep the correspondence of each track with a key-image point across frames. A
+frame of another size than the previous one restarts tracking (all points new).
+
+Tracks live inside a border of ``margin`` px: built with an extractor, the margin is the
+border its descriptor needs (ORB's edge threshold, 31 px; none for SIFT), so every track
+can be described with :func:`describe_points`, with the settings the extractor uses for
+key images.
 """
 
 from __future__ import annotations
@@ -16,7 +22,7 @@ import cv2
 import numpy as np
 
 from vmrt.errors import VmrtError
-from vmrt.vision.features import FeatureExtractor, to_gray
+from vmrt.vision.features import _SUBPIX_CRITERIA, FeatureExtractor, to_gray
 
 
 @dataclass(frozen=True)
@@ -37,15 +43,62 @@ class Tracks:
     def count(self) -> int:
         return int(self.ids.shape[0])
 
+    def subset(self, idx: np.ndarray) -> Tracks:
+        """The tracks selected by an index array or a boolean mask."""
+        status = self.status[idx]
+        return Tracks(self.ids[idx], self.pts[idx], status, int((~status).sum()))
+
+
+def descriptor_margin(extractor: FeatureExtractor) -> int:
+    """The border (px) inside which ``extractor`` cannot describe a point: ORB's edge
+    threshold (``gftt_orb``: 31), 0 for SIFT (it describes up to the image border)."""
+    describer = extractor._describer
+    return int(describer.getEdgeThreshold()) if isinstance(describer, cv2.ORB) else 0
+
+
+def describe_points(extractor: FeatureExtractor, gray: np.ndarray,
+                    points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Descriptors of ``extractor`` at given (N, 2) points of a uint8 gray image, computed
+    as :meth:`FeatureExtractor.extract` does for its own corners (same descriptor object,
+    keypoint size, upright). Returns ``(idx, descriptors)``: the int64 indices of the
+    points that could be described (a point too close to the border cannot) and their
+    (len(idx), D) descriptors (uint8 for ORB, float32 for SIFT), row i for point idx[i]."""
+    if extractor.method == "orb":
+        raise VmrtError("describe_points: method 'orb' describes its own multi-scale keypoints; "
+                        "use gftt_orb or gftt_sift for given points")
+    dim, dtype = (128, np.float32) if extractor.method == "gftt_sift" else (32, np.uint8)
+    pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 2)
+    if len(pts) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, dim), dtype)
+    kps = cv2.KeyPoint_convert(pts, size=extractor.keypoint_size)
+    for kp in kps:  # upright, as extract() makes them (KeyPoint_convert sets angle -1)
+        kp.angle = 0.0
+    kps, desc = extractor._describer.compute(gray, kps)
+    if desc is None or len(kps) == 0:
+        return np.zeros(0, np.int64), np.zeros((0, dim), dtype)
+    desc = np.ascontiguousarray(desc, dtype=dtype)
+    if len(kps) == len(pts):
+        return np.arange(len(pts), dtype=np.int64), desc
+    # the describer dropped border points and kept the others in order, at their positions
+    kept = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32)
+    idx = np.flatnonzero(np.isin(pts.view(np.uint64).ravel(), kept.view(np.uint64).ravel()))
+    if len(idx) != len(kept):  # not a subsequence of the input (an OpenCV change): refuse
+        raise VmrtError(f"describe_points: {extractor.method} returned {len(kept)} keypoints that are "
+                        f"not a subset of the {len(pts)} given")
+    return idx.astype(np.int64), desc
+
 
 class PointTracker:
     """Pyramidal LK tracker with forward-backward check and re-detection (module docstring).
 
-    extractor: optional FeatureExtractor whose Shi-Tomasi settings replace the four below.
-    max_corners, quality_level, min_distance, block_size: Shi-Tomasi detection settings.
-    win_size, max_level: LK window (px) and pyramid levels. fb_threshold_px: max
-    forward-backward error. min_tracks: re-detect when fewer tracks survive (default: half
-    of max_corners).
+    extractor: optional FeatureExtractor whose Shi-Tomasi settings (corners, quality,
+    distance, block size, sub-pixel refinement) replace the five below, and whose
+    descriptor border sets ``margin``. max_corners: the most tracks alive (and corners
+    detected at the start). subpixel: refine detected corners with ``cornerSubPix``.
+    win_size, max_level: LK window (px) and pyramid levels above the image. fb_threshold_px:
+    max forward-backward error. min_tracks: re-detect when fewer tracks survive (default:
+    half of max_corners). margin: tracks and detections stay this many px inside the
+    border (default: the extractor's descriptor margin, else 0).
     """
 
     def __init__(
@@ -56,28 +109,42 @@ class PointTracker:
         quality_level: float = 0.01,
         min_distance: float = 8.0,
         block_size: int = 5,
+        subpixel: bool = False,
         win_size: int = 21,
         max_level: int = 3,
         fb_threshold_px: float = 1.0,
         min_tracks: int | None = None,
+        margin: int | None = None,
     ) -> None:
-        if max_corners < 1 or win_size < 3 or fb_threshold_px <= 0:
-            raise VmrtError("PointTracker: max_corners >= 1, win_size >= 3, fb_threshold_px > 0")
         if extractor is not None:  # detect with the extractor's Shi-Tomasi settings
             g = extractor.gftt
             max_corners, quality_level = g.max_corners, g.quality_level
-            min_distance, block_size = g.min_distance, g.block_size
-        self.max_corners = max_corners
+            min_distance, block_size, subpixel = g.min_distance, g.block_size, g.subpixel
+            if margin is None:
+                margin = descriptor_margin(extractor)
+        if max_corners < 1 or win_size < 3 or max_level < 0 or fb_threshold_px <= 0:
+            raise VmrtError("PointTracker: needs max_corners >= 1, win_size >= 3, max_level >= 0, "
+                            f"fb_threshold_px > 0 (got {max_corners}, {win_size}, {max_level}, {fb_threshold_px})")
+        self.max_corners = int(max_corners)
         self.quality_level = quality_level
         self.min_distance = min_distance
         self.block_size = block_size
+        self.subpixel = bool(subpixel)
         self.fb_threshold_px = fb_threshold_px
-        self.min_tracks = max_corners // 2 if min_tracks is None else int(min_tracks)
+        self.min_tracks = max(1, self.max_corners // 2) if min_tracks is None else int(min_tracks)
+        if not 1 <= self.min_tracks <= self.max_corners:
+            raise VmrtError(f"PointTracker: min_tracks must be in [1, max_corners = {self.max_corners}], "
+                            f"got {self.min_tracks}")
+        self.margin = 0 if margin is None else int(margin)
+        if self.margin < 0:
+            raise VmrtError(f"PointTracker: margin must be >= 0 px, got {self.margin}")
         self._lk = dict(
             winSize=(win_size, win_size),
             maxLevel=max_level,
             criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
         )
+        r = max(1, int(round(min_distance)))
+        self._avoid_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self._ids = np.zeros(0, np.int64)
@@ -87,13 +154,28 @@ class PointTracker:
     def started(self) -> bool:
         return self._prev is not None
 
+    def _inside(self, pts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """(N,) bool: the points at least ``margin`` px inside an image of ``shape``."""
+        h, w = shape[:2]
+        m = self.margin
+        x, y = pts[:, 0], pts[:, 1]
+        return (x >= m) & (x <= w - 1 - m) & (y >= m) & (y <= h - 1 - m)
+
     def _detect(self, gray: np.ndarray, n: int, avoid: np.ndarray) -> np.ndarray:
-        if n <= 0:
+        """Up to ``n`` Shi-Tomasi corners inside the margin, ``min_distance`` px from ``avoid``."""
+        h, w = gray.shape
+        m = self.margin
+        if n <= 0 or w <= 2 * m or h <= 2 * m:
             return np.zeros((0, 2), np.float32)
         mask = np.full(gray.shape, 255, np.uint8)
-        r = max(1, int(round(self.min_distance)))
-        for x, y in avoid:
-            cv2.circle(mask, (int(round(x)), int(round(y))), r, 0, -1)
+        if len(avoid):  # a disc of radius min_distance around each surviving track
+            q = np.rint(avoid).astype(np.intp)
+            q[:, 0] = np.clip(q[:, 0], 0, w - 1)
+            q[:, 1] = np.clip(q[:, 1], 0, h - 1)
+            mask[q[:, 1], q[:, 0]] = 0
+            mask = cv2.erode(mask, self._avoid_kernel)
+        if m:
+            mask[:m], mask[h - m:], mask[:, :m], mask[:, w - m:] = 0, 0, 0, 0
         pts = cv2.goodFeaturesToTrack(
             gray,
             maxCorners=n,
@@ -102,9 +184,13 @@ class PointTracker:
             mask=mask,
             blockSize=self.block_size,
         )
-        return (
-            np.zeros((0, 2), np.float32) if pts is None else pts.reshape(-1, 2).astype(np.float32)
-        )
+        if pts is None:
+            return np.zeros((0, 2), np.float32)
+        pts = pts.reshape(-1, 1, 2).astype(np.float32)
+        if self.subpixel:  # whole pixels -> ~0.1 px, as FeatureExtractor.detect_corners does
+            cv2.cornerSubPix(gray, pts, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
+        pts = pts.reshape(-1, 2)
+        return pts[self._inside(pts, gray.shape)]  # the refinement may move a corner out
 
     def _new_ids(self, n: int) -> np.ndarray:
         ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
@@ -112,7 +198,8 @@ class PointTracker:
         return ids
 
     def start(self, image: np.ndarray, points: np.ndarray | None = None) -> Tracks:
-        """Begin on ``image`` with the given (N, 2) points, or with detected corners."""
+        """Begin on ``image`` with the given (N, 2) points (the first ``max_corners`` of
+        those inside the margin), or with detected corners. Ids continue from earlier ones."""
         gray = to_gray(image, "PointTracker.start image")
         if points is None:
             pts = self._detect(gray, self.max_corners, np.zeros((0, 2)))
@@ -120,33 +207,29 @@ class PointTracker:
             pts = np.asarray(points, dtype=np.float32)
             if pts.ndim != 2 or pts.shape[1] != 2:
                 raise VmrtError(f"PointTracker.start: points must be (N, 2), got {pts.shape}")
+            pts = pts[self._inside(pts, gray.shape)][: self.max_corners]
         self._prev = gray
-        self._pts = pts.reshape(-1, 2).copy()
+        self._pts = np.ascontiguousarray(pts, dtype=np.float32).copy()
         self._ids = self._new_ids(len(self._pts))
         return Tracks(
             self._ids.copy(), self._pts.copy(), np.zeros(len(self._ids), bool), len(self._ids)
         )
 
     def update(self, image: np.ndarray) -> Tracks:
-        """Track into ``image``; re-detect if tracks thinned out. Starts if not started."""
-        if self._prev is None:
-            return self.start(image)
+        """Track into ``image``; re-detect if tracks thinned out. Starts if not started, and
+        restarts (new corners, new ids) on an image of another size than the previous one."""
         gray = to_gray(image, "PointTracker.update image")
-        if gray.shape != self._prev.shape:
-            raise VmrtError(
-                f"PointTracker.update: image size {gray.shape[::-1]} differs from the previous "
-                f"{self._prev.shape[::-1]}"
-            )
+        if self._prev is None or gray.shape != self._prev.shape:
+            return self.start(gray)
         pts, ids = self._pts, self._ids
         if len(pts):
             p0 = pts.reshape(-1, 1, 2)
             p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, gray, p0, None, **self._lk)
             p0r, st2, _ = cv2.calcOpticalFlowPyrLK(gray, self._prev, p1, None, **self._lk)
             fb = np.linalg.norm(p0r.reshape(-1, 2) - pts, axis=1)
-            h, w = gray.shape
             p1 = p1.reshape(-1, 2)
-            inside = (p1[:, 0] >= 0) & (p1[:, 0] <= w - 1) & (p1[:, 1] >= 0) & (p1[:, 1] <= h - 1)
-            good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.fb_threshold_px) & inside
+            good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.fb_threshold_px)
+            good &= self._inside(p1, gray.shape)
             pts, ids = p1[good].astype(np.float32), ids[good]
         status = np.ones(len(ids), bool)
         n_new = 0
