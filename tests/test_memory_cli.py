@@ -14,14 +14,14 @@ from typer.testing import CliRunner
 os.environ.setdefault("MUJOCO_GL", "egl")
 
 from vmrt.errors import VmrtError
-from vmrt.memory.cli import localize_command, memory_app, plan_command
+from vmrt.cli.memory import localize, memory_app, plan
 
 
 def _app() -> typer.Typer:
     app = typer.Typer()
     app.add_typer(memory_app, name="memory")
-    app.command("localize")(localize_command)
-    app.command("plan")(plan_command)
+    app.command("localize")(localize)
+    app.command("plan")(plan)
     return app
 
 
@@ -104,7 +104,7 @@ def test_build_from_recording(tmp_path):
     """`vmrt memory build --recording`: camera images (and poses) from an MCAP recording."""
     from vmrt import codec
     from vmrt import messages as m
-    from vmrt.memory.build import frames_from_recording
+    from vmrt.recording.frames import frames_from_recording
     from vmrt.recording.writer import Recorder
     from vmrt_sim.core import Simulation
     from vmrt_sim.worlds import build_world

@@ -102,14 +102,14 @@ def test_branch_rule_picks_shorter_path(two_branches):
 
 def test_cli_info_plan_plot(two_branches, tmp_path):
     import typer
-    from vmrt.memory.cli import memory_app, plan_command
+    from vmrt.cli.memory import memory_app, plan
 
     _, mem = two_branches
     save_memory(mem, tmp_path / "m")
     assert load_memory(tmp_path / "m").ids == mem.ids
     app = typer.Typer()
     app.add_typer(memory_app, name="memory")
-    app.command("plan")(plan_command)
+    app.command("plan")(plan)
     run = CliRunner().invoke
     r = run(app, ["memory", "info", str(tmp_path / "m")])
     assert r.exit_code == 0 and "key_images" in r.output

@@ -371,7 +371,7 @@ def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
     dropped, counted per key (in the file's statistics and `bag info`), and logged once."""
     import threading
 
-    from vmrt.recording.cli import summarize
+    from vmrt.recording.reader import Recording
     from vmrt.recording.session import SessionRecorder
 
     rec = Recorder(tmp_path / "slow.mcap", namespace=NS)
@@ -397,5 +397,5 @@ def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
     r = Recording(tmp_path / "slow.mcap")
     assert [rm.message().seq for rm in r.messages(["camera/top/image"])] == [0, 1, 2, 3, 4]
     assert r.recorder_stats()["dropped_backlog"] == {key: 15}
-    view = [c for c in summarize(r)["channels"] if c["role"] == "view"]
+    view = [c for c in r.info()["channels"] if c["role"] == "view"]
     assert [(c["count"], c["dropped"]) for c in view] == [(5, 15)]

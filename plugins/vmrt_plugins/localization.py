@@ -55,13 +55,13 @@ def run(node, params: Params) -> None:
     """Localize an image against the visual memory (Algorithm 2) on request."""
     from vmrt.errors import VmrtError
     from vmrt.memory import CostParams, Localizer, LocalizerParams, load_memory
-    from vmrt.memory.cli import load_localizer_index
+    from vmrt.memory.storage import load_retrieval_index
 
     mem = load_memory(params.memory, load_images=False)
     loc = Localizer(mem, LocalizerParams(mode=params.mode, shortlist=params.shortlist, mu=params.mu,
                                          planner=params.planner,
                                          cost=CostParams(alpha=params.alpha, beta=params.beta)),
-                    index=load_localizer_index(params.memory, mem))
+                    index=load_retrieval_index(params.memory, mem))
     node.log.info("localization: memory %s, %d key images, mode %s", params.memory, len(mem), params.mode)
     latest: m.Image | None = None
     for ev in node.events():

@@ -262,6 +262,18 @@ def load_retrieval_arrays(folder: str | Path) -> dict[str, np.ndarray] | None:
     return _load_npz(folder, RETRIEVAL_FILE, sha)
 
 
+def load_retrieval_index(folder: str | Path, memory: VisualMemory):
+    """The retrieval index stored with the memory if it still matches it, else None (a
+    :class:`~vmrt.memory.localization.Localizer` then builds one on demand)."""
+    from .retrieval import BowIndex
+
+    arrays = load_retrieval_arrays(folder)
+    if arrays is None:
+        return None
+    idx = BowIndex.from_arrays(arrays)
+    return idx if idx.matches_memory(memory) else None
+
+
 def memory_bytes(folder: str | Path) -> int:
     """Total size on disk of a memory folder (bytes)."""
     return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())

@@ -224,6 +224,25 @@ class Recording:
             except DecodeError as e:
                 raise VmrtError(f"{self.path}: {e}") from None
 
+    def info(self) -> dict:
+        """What ``vmrt bag info`` shows, as a dict: file, namespace, duration, and per channel its
+        type, schema, count, rate, messages missing by seq and dropped by the recorder."""
+        t0, t1 = self.time_range()
+        dur = max(0.0, (t1 - t0) / 1e9)
+        rstats = self.recorder_stats() or {}
+        stats, dropped = rstats.get("keys", {}), rstats.get("dropped_backlog", {})
+        chans = []
+        for c in sorted(self.channels.values(), key=lambda c: c.topic):
+            missing = stats.get(c.key, {}).get("gaps") if c.role == "view" else None
+            chans.append({"topic": c.topic, "role": c.role, "key": c.key, "type": c.type, "schema": c.schema,
+                          "schema_encoding": c.schema_encoding, "message_encoding": c.message_encoding,
+                          "count": c.count, "hz": (c.count - 1) / dur if dur > 0 and c.count > 1 else 0.0,
+                          "missing": missing, "dropped": dropped.get(c.key, 0) if c.role == "view" else None})
+        return {"path": str(self.path), "finalized": self.finalized, "namespace": self.namespace,
+                "messages": sum(c.count for c in self.channels.values() if c.role == "exact"),
+                "duration_s": dur, "start_ns": t0, "end_ns": t1, "size_bytes": self.path.stat().st_size,
+                "channels": chans}
+
 
 def _blob_in_view(c: ChannelInfo) -> bool:
     return c.role == "exact" and c.blob_in_view

@@ -1,4 +1,8 @@
-"""Command line of the visual memory (mounted by ``vmrt.cli``).
+"""``vmrt memory build|info|plot``, ``vmrt localize``, ``vmrt plan``: the visual memory's commands.
+
+This is where the memory meets the simulator and the recordings: a memory taught in the
+simulator or read from a recording is wired here, and its frames passed to
+:func:`vmrt.memory.build.build_memory`, which imports neither.
 
 - ``vmrt memory build OUT (--teach RUN | --images FOLDER --K fx,fy,cx,cy | --recording X.mcap
   | --world W --route R[,R2...])``
@@ -7,8 +11,8 @@
 - ``vmrt localize MEMORY IMAGE [--target N] [--mode retrieval|exhaustive] [--json]``
 - ``vmrt plan MEMORY FROM TO [--planner dijkstra|astar|hops|matches] [--alpha] [--beta]``
 
-Library errors are :class:`vmrt.errors.VmrtError`; the top-level CLI turns them into exit
-status 2 with a one-line message.
+Library errors are :class:`vmrt.errors.VmrtError`; :func:`vmrt.cli.main` turns them into
+exit status 2 with a one-line message.
 """
 
 from __future__ import annotations
@@ -50,18 +54,6 @@ def _sim_frames(world: str, route: str, seed: int, speed: float, frame_hz: float
     return teach_route(w, target, speed=speed, frame_hz=frame_hz, seed=seed).frames
 
 
-def load_localizer_index(memory_path: Path, memory):
-    """The stored retrieval index if it matches the memory, else None (built on demand)."""
-    from .retrieval import BowIndex
-    from .storage import load_retrieval_arrays
-
-    arrays = load_retrieval_arrays(memory_path)
-    if arrays is None:
-        return None
-    idx = BowIndex.from_arrays(arrays)
-    return idx if idx.matches_memory(memory) else None
-
-
 @memory_app.command("build")
 def build_command(
     out: Path = typer.Argument(..., help="memory folder to write"),
@@ -85,9 +77,10 @@ def build_command(
     retrieval: bool = typer.Option(True, help="build and store the retrieval index"),
 ) -> None:
     """Build a visual memory from a teach run and save it."""
-    from .build import BuildParams, build_memory, frames_from_folder, frames_from_recording
-    from .retrieval import BowIndex
-    from .storage import save_memory
+    from vmrt.memory.build import BuildParams, build_memory, frames_from_folder
+    from vmrt.memory.retrieval import BowIndex
+    from vmrt.memory.storage import save_memory
+    from vmrt.recording.frames import frames_from_recording
 
     sources = [s for s in (teach, images, recording, world) if s is not None]
     if len(sources) != 1:
@@ -124,8 +117,8 @@ def info_command(
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
     """Summarize a visual memory: key images, edges, branches, junctions, format."""
-    from .costs import edge_costs
-    from .storage import load_manifest, load_memory, memory_bytes
+    from vmrt.memory.costs import edge_costs
+    from vmrt.memory.storage import load_manifest, load_memory, memory_bytes
 
     man = load_manifest(memory)
     mem = load_memory(memory, load_images=False)
@@ -155,9 +148,9 @@ def plot_command(
     target: int | None = typer.Option(None, help="highlight this key image"),
 ) -> None:
     """Draw the memory (poses, branches, junctions) as a PNG, like the paper's Fig. 4."""
-    from .planning import get_shortest_path
-    from .plot import plot_memory
-    from .storage import load_memory
+    from vmrt.memory.planning import get_shortest_path
+    from vmrt.memory.plot import plot_memory
+    from vmrt.memory.storage import load_memory
 
     mem = load_memory(memory, load_images=False)
     nodes = None
@@ -183,7 +176,7 @@ def _read_image(path: Path) -> np.ndarray:
     return cv2.cvtColor(img, cv2.COLOR_BGR2RGB)
 
 
-def localize_command(
+def localize(
     memory: Path = typer.Argument(..., help="memory folder"),
     image: Path = typer.Argument(..., help="current image (PNG/JPG)"),
     target: int | None = typer.Option(None, "--target", help="target key image (branch rule)"),
@@ -192,13 +185,13 @@ def localize_command(
     as_json: bool = typer.Option(False, "--json", help="print the full result as JSON"),
 ) -> None:
     """Localize an image against a visual memory (Algorithm 2)."""
-    from .localization import Localizer, LocalizerParams
-    from .storage import load_memory
+    from vmrt.memory.localization import Localizer, LocalizerParams
+    from vmrt.memory.storage import load_memory, load_retrieval_index
 
     mem = load_memory(memory, load_images=False)
     img = _read_image(image)
     loc = Localizer(mem, LocalizerParams(mode=mode, shortlist=shortlist),  # type: ignore[arg-type]
-                    index=load_localizer_index(memory, mem) if mode == "retrieval" else None)
+                    index=load_retrieval_index(memory, mem) if mode == "retrieval" else None)
     r = loc.localize(img, target=target)
     if as_json:
         typer.echo(json.dumps(r.to_dict(), indent=1, default=str))
@@ -214,7 +207,7 @@ def localize_command(
         typer.echo(f"  {p.key_id:>5}  matches {p.n_matches:>4}  {d:>3}  ||t|| {p.distance:.3f}")
 
 
-def plan_command(
+def plan(
     memory: Path = typer.Argument(..., help="memory folder"),
     from_: int = typer.Argument(..., metavar="FROM", help="start key image"),
     to: int = typer.Argument(..., help="goal key image"),
@@ -224,9 +217,9 @@ def plan_command(
     as_json: bool = typer.Option(False, "--json", help="print JSON"),
 ) -> None:
     """Plan the visual path FROM -> TO (getShortestPath over eq. (1) costs)."""
-    from .costs import CostParams
-    from .planning import make_planner
-    from .storage import load_memory
+    from vmrt.memory.costs import CostParams
+    from vmrt.memory.planning import make_planner
+    from vmrt.memory.storage import load_memory
 
     mem = load_memory(memory, load_images=False)
     p = make_planner(planner, mem, CostParams(alpha=alpha, beta=beta)).plan(from_, to)

@@ -1,31 +1,26 @@
-"""``vmrt record``, ``vmrt replay`` and ``vmrt bag info|recover`` (mounted by vmrt.cli)."""
+"""``vmrt record``, ``vmrt replay`` and ``vmrt bag info|recover``: recordings."""
 
 from __future__ import annotations
 
 import signal
-import sys
 import threading
 import time
 from pathlib import Path
 from typing import List, Optional
 
 import typer
-from rich.console import Console
 from rich.table import Table
 
-out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
-bag_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)
+from vmrt.cli.common import ConnectOpt, NamespaceOpt, out
 
-NamespaceOpt = typer.Option("nao", "--namespace", "-N", help="Session namespace (key expressions vmrt/<ns>/...).")
-ConnectOpt = typer.Option(None, "--connect", "-e",
-                          help="Zenoh endpoint of the session (default: the running `vmrt up` of the namespace).")
+bag_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)
 
 
 def _stop_on_signals(stop: threading.Event) -> dict:
     return {s: signal.signal(s, lambda *_: stop.set()) for s in (signal.SIGINT, signal.SIGTERM)}
 
 
-def record_command(
+def record(
     keys: Optional[List[str]] = typer.Argument(None, help="Key patterns to record (default **)."),
     output: Path = typer.Option(..., "--output", "-o", help="MCAP file to write ({namespace}, {time} expand)."),
     exclude: Optional[List[str]] = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
@@ -67,7 +62,7 @@ def record_command(
               markup=False)
 
 
-def replay_command(
+def replay(
     file: Path = typer.Argument(..., help="The MCAP recording."),
     rate: float = typer.Option(1.0, "--rate", "-r", help="Time scale (2 = twice as fast)."),
     loop: bool = typer.Option(False, "--loop", help="Start over at the end."),
@@ -134,7 +129,7 @@ def info_command(file: Path = typer.Argument(..., help="The MCAP recording."),
     from vmrt.recording.reader import Recording
 
     rec = Recording(file)
-    info = summarize(rec)
+    info = rec.info()
     if as_json:
         out.print_json(json.dumps(info))
         return
@@ -152,25 +147,6 @@ def info_command(file: Path = typer.Argument(..., help="The MCAP recording."),
         t.add_row(c["topic"], c["type"], c["schema"], c["message_encoding"], str(c["count"]), f"{c['hz']:.2f}",
                   "" if c["missing"] is None else str(c["missing"]), "" if c["dropped"] is None else str(c["dropped"]))
     out.print(t)
-
-
-def summarize(rec) -> dict:
-    """What ``vmrt bag info`` shows, as a dict."""
-    t0, t1 = rec.time_range()
-    dur = max(0.0, (t1 - t0) / 1e9)
-    rstats = rec.recorder_stats() or {}
-    stats, dropped = rstats.get("keys", {}), rstats.get("dropped_backlog", {})
-    chans = []
-    for c in sorted(rec.channels.values(), key=lambda c: c.topic):
-        missing = stats.get(c.key, {}).get("gaps") if c.role == "view" else None
-        chans.append({"topic": c.topic, "role": c.role, "key": c.key, "type": c.type, "schema": c.schema,
-                      "schema_encoding": c.schema_encoding, "message_encoding": c.message_encoding,
-                      "count": c.count, "hz": (c.count - 1) / dur if dur > 0 and c.count > 1 else 0.0,
-                      "missing": missing, "dropped": dropped.get(c.key, 0) if c.role == "view" else None})
-    return {"path": str(rec.path), "finalized": rec.finalized, "namespace": rec.namespace,
-            "messages": sum(c.count for c in rec.channels.values() if c.role == "exact"),
-            "duration_s": dur, "start_ns": t0, "end_ns": t1, "size_bytes": rec.path.stat().st_size,
-            "channels": chans}
 
 
 @bag_app.command("recover")

@@ -1,0 +1,5 @@
+"""`python -m vmrt.cli` is the `vmrt` command."""
+
+from vmrt.cli import main
+
+main()

@@ -1,0 +1,33 @@
+"""What the ``vmrt`` commands share: the consoles, common options, config loading."""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import typer
+from rich.console import Console
+
+#: stdout; a pipe gets a fixed width (a table is not squeezed to 80 columns)
+out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
+err = Console(stderr=True, highlight=False)
+
+NamespaceOpt = typer.Option("nao", "--namespace", "-N", help="Session namespace (key expressions vmrt/<ns>/...).")
+ConnectOpt = typer.Option(None, "--connect", "-e",
+                          help="Zenoh endpoint of the session (default: the running `vmrt up` of the namespace).")
+
+
+def load_checked(config: Path, overrides: list[str] | None):
+    """The config, fully validated (exit 2 on any problem), and the plugin registry."""
+    from vmrt.config import check_config
+    from vmrt.registry import discover
+
+    reg = discover()
+    return check_config(config, reg, overrides), reg
+
+
+def tool_session(namespace: str, connect: list[str] | None):
+    """A Zenoh session joined to a running session (``--connect`` or its session file)."""
+    from vmrt import bus
+
+    return bus.open_session(bus.tool_settings(namespace, connect))

@@ -1,0 +1,110 @@
+"""``vmrt up``, ``vmrt check``, ``vmrt schema``, ``vmrt plugins``: sessions and their configs."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any, List, Optional
+
+import typer
+from rich.table import Table
+
+from vmrt.cli.common import err, load_checked, out
+from vmrt.errors import VmrtError
+
+
+def up(
+    config: Path = typer.Argument(..., help="Session config (YAML)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", "-s", help="Override a config key: NODE.KEY=VALUE or KEY=VALUE."),
+    host: Optional[str] = typer.Option(None, "--host", help="Launch only the nodes assigned to this host."),
+    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    record: Optional[Path] = typer.Option(None, "--record", "-r", help="Record the session to this MCAP file."),
+    view: bool = typer.Option(False, "--view", help="Serve a live view (Foxglove WebSocket)."),
+    table: Optional[bool] = typer.Option(None, "--table/--no-table", help="Live status table (default: on a terminal)."),
+    log_level: str = typer.Option("INFO", "--log-level", help="Log level of the nodes."),
+) -> None:
+    """Launch a session: one process per node, supervised, until Ctrl-C."""
+    from vmrt.launcher import Launcher
+
+    overrides = list(set_ or [])
+    if record is not None:
+        overrides += ["recording.enabled=true", f"recording.path={record}"]
+    if view:
+        overrides += ["view.enabled=true"]
+    cfg, reg = load_checked(config, overrides)
+    if host is not None and not any(n.host == host for n in cfg.enabled_nodes()):
+        hosts = sorted({n.host for n in cfg.enabled_nodes() if n.host})
+        raise VmrtError(f"{config}: --host {host}: no node is assigned to that host (hosts: {', '.join(hosts) or 'none'})")
+    launcher = Launcher(cfg, reg, host=host, live_table=table, log_level=log_level.upper())
+    code = launcher.run(duration)
+    raise typer.Exit(code)
+
+
+
+def check(
+    config: Path = typer.Argument(..., help="Session config (YAML)."),
+    set_: Optional[List[str]] = typer.Option(None, "--set", "-s", help="Override a config key."),
+    show: bool = typer.Option(False, "--show", help="Print the merged config."),
+) -> None:
+    """Validate a config (schema, plugins, params, inputs) without launching anything."""
+    import yaml
+
+    cfg, reg = load_checked(config, list(set_ or []))
+    if show:
+        out.print(yaml.safe_dump(cfg.model_dump(mode="json", exclude={"source"}), sort_keys=False).rstrip())
+    nodes = cfg.enabled_nodes()
+    out.print(f"{config}: ok: {len(nodes)} nodes ({', '.join(f'{n.name}={n.plugin}' for n in nodes)})")
+
+
+
+def schema() -> None:
+    """Print the JSON Schema of session configs (for editor completion)."""
+    from vmrt.config import Config
+
+    out.print_json(json.dumps(Config.model_json_schema()))
+
+
+
+def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")) -> None:
+    """List the installed plugins with their inputs, outputs, services and parameters."""
+    from vmrt.registry import discover
+
+    reg = discover()
+    rows = []
+    for name, spec in sorted(reg.plugins.items()):
+        params = {k: {"type": _type_name(f.annotation), "default": _jsonable(f.get_default(call_default_factory=True))}
+                  for k, f in spec.params.model_fields.items()}
+        rows.append({
+            "name": name, "module": spec.module, "doc": spec.doc,
+            "inputs": {k: f"{i.key} [{i.type.TYPE}]" for k, i in spec.inputs.items()},
+            "outputs": {k: f"{o.key} [{o.type.TYPE}]" for k, o in spec.outputs.items()},
+            "services": {k: f"{s.key} [{s.request.TYPE} -> {s.reply.TYPE}]" for k, s in spec.services.items()},
+            "params": params,
+        })
+    if as_json:
+        out.print_json(json.dumps({"plugins": rows, "broken": reg.broken}))
+        return
+    t = Table(title="vmrt plugins", show_lines=True)
+    for col in ("plugin", "inputs", "outputs / services", "params"):
+        t.add_column(col, overflow="fold")
+    for r in rows:
+        ports = "\n".join(f"{k}: {v}" for k, v in {**r["outputs"], **r["services"]}.items())
+        t.add_row(f"[bold]{r['name']}[/bold]\n{r['doc']}", "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
+                  ports, "\n".join(f"{k}: {v['type']} = {v['default']}" for k, v in r["params"].items()))
+    out.print(t)
+    for name, why in sorted(reg.broken.items()):
+        err.print(f"[yellow]plugin {name!r} failed to load: {why}[/yellow]")
+
+
+def _type_name(t: Any) -> str:
+    return getattr(t, "__name__", None) or str(t).replace("typing.", "")
+
+
+def _jsonable(v: Any) -> Any:
+    try:
+        json.dumps(v)
+        return v
+    except TypeError:
+        return repr(v)
+
+
