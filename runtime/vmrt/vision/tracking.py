@@ -16,6 +16,7 @@ key images.
 
 from __future__ import annotations
 
+import time
 from dataclasses import dataclass
 
 import cv2
@@ -145,6 +146,8 @@ class PointTracker:
         )
         r = max(1, int(round(min_distance)))
         self._avoid_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
+        #: milliseconds of the last update: "track" (LK forward + backward), "detect" (new corners)
+        self.timings_ms: dict[str, float] = {"track": 0.0, "detect": 0.0}
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
         self._ids = np.zeros(0, np.int64)
@@ -201,6 +204,7 @@ class PointTracker:
         """Begin on ``image`` with the given (N, 2) points (the first ``max_corners`` of
         those inside the margin), or with detected corners. Ids continue from earlier ones."""
         gray = to_gray(image, "PointTracker.start image")
+        t0 = time.perf_counter()
         if points is None:
             pts = self._detect(gray, self.max_corners, np.zeros((0, 2)))
         else:
@@ -211,6 +215,7 @@ class PointTracker:
         self._prev = gray
         self._pts = np.ascontiguousarray(pts, dtype=np.float32).copy()
         self._ids = self._new_ids(len(self._pts))
+        self.timings_ms = {"track": 0.0, "detect": 1e3 * (time.perf_counter() - t0)}
         return Tracks(
             self._ids.copy(), self._pts.copy(), np.zeros(len(self._ids), bool), len(self._ids)
         )
@@ -222,6 +227,7 @@ class PointTracker:
         if self._prev is None or gray.shape != self._prev.shape:
             return self.start(gray)
         pts, ids = self._pts, self._ids
+        t0 = time.perf_counter()
         if len(pts):
             p0 = pts.reshape(-1, 1, 2)
             p1, st1, _ = cv2.calcOpticalFlowPyrLK(self._prev, gray, p0, None, **self._lk)
@@ -233,6 +239,7 @@ class PointTracker:
             pts, ids = p1[good].astype(np.float32), ids[good]
         status = np.ones(len(ids), bool)
         n_new = 0
+        t1 = time.perf_counter()
         if len(pts) < self.min_tracks:
             new = self._detect(gray, self.max_corners - len(pts), pts)
             n_new = len(new)
@@ -241,4 +248,5 @@ class PointTracker:
                 ids = np.concatenate([ids, self._new_ids(n_new)])
                 status = np.concatenate([status, np.zeros(n_new, bool)])
         self._prev, self._pts, self._ids = gray, pts, ids
+        self.timings_ms = {"track": 1e3 * (t1 - t0), "detect": 1e3 * (time.perf_counter() - t1)}
         return Tracks(ids.copy(), pts.copy(), status, n_new)

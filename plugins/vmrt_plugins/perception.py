@@ -1,0 +1,149 @@
+"""perception: interest points of every camera image, tracked and described (issue 13).
+
+Input ``camera/top/image`` (``vmrt.Image``, latest only); output ``perception/features``
+(``vmrt.Features`` v2), one message per image processed, stamped with the image's stamp
+and carrying its seq (``image_seq``), size and intrinsics ``K``.
+
+Points are Shi-Tomasi corners (the extractor of ``method``, with ``max_features`` corners)
+followed from frame to frame by pyramidal Lucas-Kanade with a forward-backward check
+(:class:`vmrt.vision.tracking.PointTracker`): a tracked point keeps its id; when fewer than
+``min_tracks`` survive, new corners are detected away from the survivors, with new ids.
+Every frame, each point gets the descriptor that ``method`` computes for key images (same
+describer, keypoint size, upright), so a consumer can match the current points against
+key images by descriptor and keep the track ids; a point that cannot be described is left
+out of the message. With ``tracking: false`` corners are detected in every frame, with
+fresh ids, ``tracked`` all False.
+
+A bad image (unknown encoding, empty, fewer bytes than its size says, too small) is
+skipped and logged once per kind; no input stops the node.
+"""
+
+from __future__ import annotations
+
+import collections
+import time
+from typing import Literal
+
+from pydantic import BaseModel, Field, model_validator
+
+from vmrt import messages as m
+from vmrt.plugin import Input, Output, plugin
+
+
+class Params(BaseModel):
+    method: Literal["gftt_orb", "gftt_sift"] = Field(
+        "gftt_orb", description="descriptor of the visual memory's key images (the vision core's DEFAULT_METHOD)")
+    max_features: int = Field(1000, ge=1, le=5000, description="most points per image (corners detected, tracks alive)")
+    tracking: bool = Field(True, description="follow points with LK (stable ids); false: detect in every frame")
+    min_tracks: int | None = Field(None, ge=1, description="re-detect when fewer tracks survive "
+                                   "(default: half of max_features)")
+    win_size: int = Field(21, ge=5, le=61, description="LK window side, px")
+    max_level: int = Field(3, ge=0, le=6, description="LK pyramid levels above the image")
+    fb_threshold_px: float = Field(1.0, gt=0, description="largest forward-backward error of a kept track, px")
+
+    @model_validator(mode="after")
+    def _min_tracks_fits(self) -> Params:
+        if self.min_tracks is not None and self.min_tracks > self.max_features:
+            raise ValueError(f"min_tracks ({self.min_tracks}) must not exceed max_features ({self.max_features})")
+        return self
+
+
+class Perception:
+    """The plugin's state and per-image work, without the bus: ``process(image)`` returns
+    the image's ``vmrt.Features``, or None for a bad image (logged once per kind)."""
+
+    def __init__(self, params: Params, log=None) -> None:
+        from vmrt.vision import make_extractor
+        from vmrt.vision.tracking import PointTracker
+
+        self.params = params
+        self.extractor = make_extractor(params.method, max_features=params.max_features)
+        self.tracker = PointTracker(self.extractor, win_size=params.win_size, max_level=params.max_level,
+                                    fb_threshold_px=params.fb_threshold_px, min_tracks=params.min_tracks)
+        # a smaller image has no room for a point inside the descriptor's border
+        self.min_size = 2 * self.tracker.margin + 16
+        self.log = log
+        self.skipped: collections.Counter = collections.Counter()  # bad-image kind -> images skipped
+        #: milliseconds of the last processed image by stage: gray, track, detect, describe, total
+        self.timings_ms: dict[str, float] = {}
+
+    def _bad(self, kind: str, why: str) -> None:
+        if not self.skipped[kind] and self.log is not None:
+            self.log.warning("perception: skipping an image (%s): %s; further %s images are skipped silently",
+                             kind, why, kind)
+        self.skipped[kind] += 1
+
+    def gray(self, img: m.Image):
+        """The image as uint8 gray (H, W), or None if it is bad (logged once per kind)."""
+        import cv2
+        import numpy as np
+
+        from vmrt.errors import VmrtError
+
+        if img.encoding not in m.Image.CHANNELS:
+            self._bad("encoding", f"encoding {img.encoding!r} (known: {', '.join(m.Image.CHANNELS)})")
+            return None
+        if img.width <= 0 or img.height <= 0 or not img.data:
+            self._bad("empty", f"{img.width} x {img.height}, {len(img.data)} bytes")
+            return None
+        if img.width < self.min_size or img.height < self.min_size:
+            self._bad("small", f"{img.width} x {img.height}, smaller than {self.min_size} px "
+                      f"({self.params.method}'s border on both sides + 16)")
+            return None
+        try:
+            a = img.array()
+        except VmrtError as e:
+            self._bad("data", str(e))
+            return None
+        if img.encoding == "mono8":
+            return np.ascontiguousarray(a)
+        return cv2.cvtColor(a, cv2.COLOR_RGB2GRAY if img.encoding == "rgb8" else cv2.COLOR_BGR2GRAY)
+
+    def process(self, img: m.Image) -> m.Features | None:
+        import cv2
+
+        from vmrt.errors import VmrtError
+        from vmrt.vision.tracking import describe_points
+
+        t0 = time.perf_counter()
+        gray = self.gray(img)
+        if gray is None:
+            return None
+        t1 = time.perf_counter()
+        try:
+            tracks = self.tracker.update(gray) if self.params.tracking else self.tracker.start(gray)
+            t2 = time.perf_counter()
+            idx, desc = describe_points(self.extractor, gray, tracks.pts)
+        except (VmrtError, cv2.error) as e:  # not expected on a good image; never fatal
+            self._bad("failed", f"{type(e).__name__}: {e}".splitlines()[0])
+            return None
+        if len(idx) < tracks.count:  # undescribable points stay out of the message
+            tracks = tracks.subset(idx)
+        t3 = time.perf_counter()
+        msg = m.Features(stamp=img.stamp, frame_id=img.frame_id, image_seq=img.seq, method=self.params.method,
+                         width=img.width, height=img.height, K=[float(k) for k in img.K],
+                         points=tracks.pts, ids=tracks.ids, tracked=tracks.status, descriptors=desc)
+        t4 = time.perf_counter()
+        tm = self.tracker.timings_ms
+        self.timings_ms = {"gray": 1e3 * (t1 - t0), "track": tm["track"], "detect": tm["detect"],
+                           "describe": 1e3 * (t3 - t2), "total": 1e3 * (t4 - t0)}
+        return msg
+
+
+@plugin(name="perception",
+        inputs={"image": Input("camera/top/image", m.Image, queue=1, doc="camera images, latest only")},
+        outputs={"features": Output("perception/features", m.Features,
+                                    doc="tracked, described interest points of every processed image")},
+        params=Params)
+def run(node, params: Params) -> None:
+    """Shi-Tomasi points of every image, LK-tracked with stable ids, described for matching."""
+    p = Perception(params, node.log)
+    node.log.info("perception: %s, %d points, tracking %s", params.method, params.max_features,
+                  "on" if params.tracking else "off")
+    for ev in node.events():
+        if ev.kind == "input" and ev.name == "image":
+            msg = p.process(ev.value)
+            if msg is not None:
+                node.send("features", msg)
+    if p.skipped:
+        node.log.info("perception: skipped images by kind: %s", dict(p.skipped))
