@@ -22,7 +22,7 @@ from vmrt.recording.recover import recover
 from vmrt.recording.session import Replayer
 from vmrt.recording.writer import Recorder
 from vmrt.registry import discover
-from vmrt.testing import FakeSample
+from vmrt.testing import MockNode
 
 ASSETS = Path(__file__).parent / "assets" / "recording"
 NS = "rectest"
@@ -197,7 +197,7 @@ def test_replay_timing_and_bytes(tmp_path, rate):
             b.declare_subscriber(bus.key(NS, "clock"), lambda s: clocks.append(codec.decode(s.attachment.to_bytes())))]
     try:
         time.sleep(0.5)
-        stats = Replayer(a, rec, rate=rate).run()
+        stats = Replayer(bus.RawPublisher(a, NS).put, rec, rate=rate).run()
         time.sleep(0.3)
     finally:
         for s in subs:
@@ -350,20 +350,15 @@ def test_replay_start_and_topics(tmp_path):
     port = bus.free_tcp_port()
     a = bus.open_session(bus.ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"]))
     try:
-        rp = Replayer(a, Recording(path), rate=10.0, start_s=1.0, topics=["example/**"])
+        rp = Replayer(bus.RawPublisher(a, NS).put, Recording(path), rate=10.0, start_s=1.0, topics=["example/**"])
         published = []
         rp.on_message = lambda r: published.append(r.message().data["n"])
         stats = rp.run()
-        none = Replayer(a, Recording(path), rate=10.0, topics=["camera/**"]).run()
+        none = Replayer(bus.RawPublisher(a, NS).put, Recording(path), rate=10.0, topics=["camera/**"]).run()
     finally:
         a.close()
     assert published == list(range(20, 41)) and stats.published == {"example/ticks": 21}
     assert none.published == {}
-
-
-class _Session:
-    def declare_subscriber(self, key, callback):
-        return type("Sub", (), {"undeclare": lambda self: None})()
 
 
 def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
@@ -383,9 +378,11 @@ def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
     for i in range(20):
         img = m.Image.from_array(np.full((48, 64, 3), i, np.uint8), stamp=float(i))
         img.seq = i
-        samples.append(FakeSample(key, *codec.encode(img)))
-    size = len(samples[0].attachment) + len(samples[0].payload)
-    sr = SessionRecorder(_Session(), rec, namespace=NS, max_backlog_bytes=5 * size)
+        samples.append(bus.RawSample(key, *codec.encode(img)))
+    size = len(samples[0].header) + len(samples[0].payload)
+    subscribed = []
+    sr = SessionRecorder(lambda pattern, cb: subscribed.append(pattern), rec, namespace=NS, flush_period_s=1.0,
+                         max_backlog_bytes=5 * size)
     sr.start()
     with caplog.at_level("WARNING", logger="vmrt.recording"):
         for s in samples:
@@ -399,3 +396,34 @@ def test_recorder_backlog_is_bounded_and_drops_are_counted(tmp_path, caplog):
     assert r.recorder_stats()["dropped_backlog"] == {key: 15}
     view = [c for c in r.info()["channels"] if c["role"] == "view"]
     assert [(c["count"], c["dropped"]) for c in view] == [(5, 15)]
+
+
+def test_recorder_plugin_through_the_public_node_api(tmp_path):
+    """The recorder plugin records what its node's raw subscription delivers (no Zenoh):
+    a MockNode feeds raw samples, the file holds them with their types."""
+    from vmrt_plugins.recorder import recorder
+
+    path = tmp_path / "mock.mcap"
+    node = MockNode(recorder, params={"path": str(path), "topics": ["example/**"], "exclude": ["example/skip"]})
+    node.start()
+    for i in range(5):
+        assert node.feed_raw("example/ticks", *codec.encode(m.Event(kind="tick", seq=i, stamp=0.1 * i))) == 1
+    node.feed_raw("example/skip", *codec.encode(m.Event(kind="skip")))
+    assert node.feed_raw("camera/top/image", b"", b"x") == 0  # not subscribed
+    node.join()
+    rec = Recording(path)
+    assert rec.finalized and rec.keys() == {"example/ticks": "vmrt.Event"}
+    assert [r.message().seq for r in rec.messages()] == [0, 1, 2, 3, 4]
+
+
+def test_replay_plugin_publishes_raw_and_waits_for_nodes(tmp_path):
+    from vmrt_plugins.replay import replay
+
+    path = tmp_path / "syn.mcap"
+    _synthetic_recording(path, n=5, hz=100.0)
+    node = MockNode(replay, params={"path": str(path), "delay_s": 0.0, "wait_for": ["relay"], "wait_timeout_s": 5},
+                    alive={"relay"})
+    node.run_until_idle(timeout=20)
+    rec = Recording(path)
+    ticks = [s for s in node.raw_sent if s.key.endswith("/example/ticks")]
+    assert [(s.header, s.payload) for s in ticks] == [(r.header, r.payload) for r in rec.messages()]

@@ -118,3 +118,100 @@ def test_check_command_ok(in_runtime_assets):
 def test_schema_export():
     r = CliRunner().invoke(app, ["schema"])
     assert r.exit_code == 0 and '"nodes"' in r.output
+
+
+# --- swap points and extra plugin modules -------------------------------------------------
+
+
+def test_every_shipped_config_passes_check(registry):
+    """What the README and docs point at must validate (nothing launched)."""
+    configs = sorted((Path(__file__).parent.parent / "configs").glob("*.yaml"))
+    assert configs
+    for c in configs:
+        if c.name == "replay_example.yaml":  # needs its recording first (see the file)
+            continue
+        check_config(c, registry)
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("locomotion.params.qp_backend=qpsolvers:nosuch", "'qpsolvers:nosuch': not available (available: piqp"),
+    ("sim.params.camera_hz=abc", "camera_hz"),
+])
+def test_check_refuses_swap_point_typos_with_the_valid_names(override, expected, capsys):
+    from vmrt import cli
+
+    cfg = Path(__file__).parent.parent / "configs" / "default.yaml"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["check", str(cfg), "--set", override])
+    assert ex.value.code == 2
+    text = " ".join(capsys.readouterr().err.split())
+    assert expected in text and "Traceback" not in text
+
+
+def test_a_plugin_module_extends_the_planners_through_its_hook(registry, tmp_path):
+    """A third-party module adds a planner with the vmrt_planners hook; `planner: <it>`
+    then validates and plans; before discovery registered it, it is a typo."""
+    import types
+
+    from vmrt.hookspecs import hookimpl
+    from vmrt.memory import planning
+    from vmrt.registry import discover
+
+    class Reverse(planning.DijkstraPlanner):
+        name = "reverse_test"
+
+    mod = types.ModuleType("reverse_test_plugin")
+
+    @hookimpl
+    def vmrt_planners():
+        return {"reverse_test": Reverse}
+
+    mod.vmrt_planners = vmrt_planners
+    try:
+        with pytest.raises(Exception, match="unknown planner 'reverse_test'"):
+            planning.check_planner_name("reverse_test")
+        reg = discover(extra_modules={"reverse_test_plugin": mod})
+        assert "reverse_test" in planning.available_planners()
+        from vmrt.registry import swap_points
+
+        assert "reverse_test" in swap_points()["planners"]
+        assert reg.broken.get("reverse_test_plugin", "").startswith("module")  # it offers no node plugin
+    finally:
+        planning.PLANNERS.pop("reverse_test", None)
+
+
+def test_extra_plugin_modules_from_the_environment(monkeypatch):
+    from vmrt.registry import discover
+
+    monkeypatch.setenv("VMRT_PLUGINS", "crasher=vmrt_test_doubles, bogus, nothere=no_such_module_xyz")
+    reg = discover()
+    assert "crasher" in reg.plugins
+    assert "expected name=module" in reg.broken["bogus"]
+    assert "ModuleNotFoundError" in reg.broken["nothere"]
+
+
+def test_plugins_lists_the_swap_points(capsys):
+    import json as _json
+
+    from vmrt import cli
+
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["plugins", "--json"])
+    assert ex.value.code == 0
+    data = _json.loads(capsys.readouterr().out)
+    sp = data["swap_points"]
+    assert "piqp" in sp["qp_backends"] and "dijkstra" in sp["planners"]
+    names = {p["name"] for p in data["plugins"]}
+    assert {"mujoco_sim", "walking_mpc", "localization"} <= names
+
+
+def test_usage_errors_are_exit_2_without_traceback():
+    """Run on the installed command, as a user would."""
+    import subprocess
+    import sys
+
+    cfg = str(Path(__file__).parent.parent / "configs" / "default.yaml")
+    for args in (["up", "--bogus"], ["check"], ["up", cfg, "--duration", "abc"], ["nosuchcommand"]):
+        r = subprocess.run([sys.executable, "-m", "vmrt", *args], capture_output=True, text=True, timeout=60)
+        assert r.returncode == 2, (args, r.returncode, r.stderr)
+        assert "Traceback" not in r.stderr + r.stdout, args

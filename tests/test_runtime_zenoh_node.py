@@ -13,7 +13,7 @@ from vmrt import bus, codec
 from vmrt import messages as m
 from vmrt.errors import DecodeError
 from vmrt.node import ZenohNode
-from vmrt.plugin import Input, plugin
+from vmrt.plugin import Input, Output, plugin
 from vmrt.testing import FakeSample
 
 
@@ -186,3 +186,44 @@ def test_sim_time_follows_only_clock_messages(session):
         assert _wait(lambda: node.decode_errors.get(key, 0) == 1) and node.now() == 2.0
     finally:
         node.close()
+
+
+@plugin(name="test_path_source", outputs={"path": Output("servo/path", m.FollowRequest, latched=True)})
+def _path_source(node, params):  # pragma: no cover - driven by the test
+    pass
+
+
+@plugin(name="test_path_sink", inputs={"path": Input("servo/path", m.FollowRequest, queue=1, latched=True)})
+def _path_sink(node, params):  # pragma: no cover - driven by the test
+    pass
+
+
+def test_latched_output_reaches_a_node_that_joins_after_it_was_published():
+    """Transient-local: the last path published before the subscriber existed is delivered
+    to it when it joins (and later ones as usual); a plain subscriber gets only later ones."""
+    port = bus.free_tcp_port()
+    session = bus.open_session(bus.ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"]))
+    src = ZenohNode(_path_source, "mission", session, namespace="t")
+    late = None
+    other = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"]))
+    try:
+        src.send("path", m.FollowRequest(path=[1, 2, 3], goal_id=1))
+        src.send("path", m.FollowRequest(path=[4, 5], goal_id=2))
+        time.sleep(0.3)
+        late = ZenohNode(_path_sink, "servo", other, namespace="t")
+        plain = []
+        plain_sub = other.declare_subscriber(bus.key("t", "servo/path"), lambda s: plain.append(s))
+        assert _wait(lambda: late.received.get("servo/path", 0) >= 1)
+        ev = late.poll()
+        assert [e.value.path for e in ev] == [[4, 5]]  # only the last one is kept
+        assert plain == []
+        src.send("path", m.FollowRequest(path=[6], goal_id=3))
+        assert _wait(lambda: late.received.get("servo/path", 0) >= 2 and len(plain) == 1)
+        assert [e.value.path for e in late.poll()] == [[6]]
+        plain_sub.undeclare()
+    finally:
+        if late is not None:
+            late.close()
+        src.close()
+        other.close()
+        session.close()

@@ -1,16 +1,14 @@
-"""Small example plugins: the README's walkthrough and the runtime's integration tests.
+"""Small example plugins: the README's walkthrough (a pipeline of three nodes), also used by
+the runtime's and the recorder's integration tests.
 
 - ``ticker``: publishes a counter (as an Event) at ``rate_hz``;
 - ``relay``: republishes every Event it receives, tagged with its node name;
-- ``counter``: counts Events and answers a ``count`` service with the total;
-- ``stubborn``: like ticker, but ignores SIGTERM (to test the launcher's grace-period kill).
-- ``crasher``: publishes, then raises after ``after_s`` (to test restart policies).
+- ``counter``: counts Events and answers a ``count`` service with the total.
+
+Try them: ``vmrt up tests/assets/runtime/pipeline.yaml``.
 """
 
 from __future__ import annotations
-
-import signal
-import time
 
 from pydantic import BaseModel
 
@@ -53,29 +51,3 @@ def counter(node, params):
             total += 1
         elif ev.kind == "request":
             ev.reply(m.Reply(ok=True, data={"count": total, "node": node.name}))
-
-
-@plugin(name="stubborn", outputs={"out": Output("example/ticks", m.Event)}, params=TickerParams)
-def stubborn(node, params: TickerParams):
-    """Ignore SIGTERM and keep publishing: only SIGKILL stops it."""
-    signal.signal(signal.SIGTERM, signal.SIG_IGN)
-    n = 0
-    while True:
-        node.send("out", m.Event(kind="tick", text="stubborn", data={"n": n}))
-        n += 1
-        time.sleep(1.0 / params.rate_hz)
-
-
-class CrasherParams(BaseModel):
-    after_s: float = 0.5
-
-
-@plugin(name="crasher", outputs={"out": Output("example/ticks", m.Event)}, params=CrasherParams)
-def crasher(node, params: CrasherParams):
-    """Publish for after_s seconds, then crash (to test restart policies)."""
-    t0 = time.monotonic()
-    node.every(0.05)
-    for ev in node.events():
-        node.send("out", m.Event(kind="tick", text="crasher"))
-        if time.monotonic() - t0 > params.after_s:
-            raise RuntimeError("crasher: crashing as asked")

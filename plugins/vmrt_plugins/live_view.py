@@ -8,6 +8,7 @@ open Foxglove and connect to ``ws://127.0.0.1:8765``. What is shown is described
 from __future__ import annotations
 
 from pydantic import BaseModel, Field
+
 from vmrt.errors import VmrtError
 from vmrt.plugin import plugin
 
@@ -25,11 +26,7 @@ class LiveViewParams(BaseModel):
 def live_view(node, params: LiveViewParams):
     """Serve the session to Foxglove: camera, tracked points, trajectory, key images, commands."""
     from vmrt.recording.liveview import LiveView, LiveViewOptions
-    from vmrt.recording.session import full_key
 
-    session = getattr(node, "session", None)
-    if session is None:
-        raise VmrtError(f"node {node.name}: the live view needs a Zenoh session (run it with `vmrt up`)")
     view = LiveView(node.namespace, LiveViewOptions(host=params.host, port=params.port,
                                                     image_rate_hz=params.image_rate_hz,
                                                     trajectory_key=params.trajectory_key, memory=params.memory))
@@ -39,15 +36,11 @@ def live_view(node, params: LiveViewParams):
         raise VmrtError(f"node {node.name}: cannot serve on {params.host}:{params.port}: {e}") from None
     node.log.info("live view on ws://%s:%d (open it in Foxglove)", params.host, port)
 
-    def on(sample):
-        att = sample.attachment
-        view.on_sample(str(sample.key_expr), att.to_bytes() if att is not None else b"", sample.payload.to_bytes())
-
-    subs = [session.declare_subscriber(full_key(node.namespace, t), on) for t in params.topics]
+    subs = [node.subscribe_raw(t, lambda s: view.on_sample(s.key, s.header, s.payload)) for t in params.topics]
     try:
         for _ev in node.events():
             pass
     finally:
-        for s in subs:
+        for s in subs:  # no sample reaches the view once it is stopped
             s.undeclare()
         view.stop()

@@ -12,20 +12,28 @@ from __future__ import annotations
 
 from typing import Literal
 
-from pydantic import BaseModel
+from pydantic import Field
+
 from vmrt import messages as m
+from vmrt.memory.localization import LocalizerParams
 from vmrt.plugin import Input, Service, plugin
 
+from vmrt_plugins.memory_params import MemoryParams, PlannerParams
 
-class Params(BaseModel):
-    memory: str                                   # memory folder
-    mode: Literal["retrieval", "exhaustive"] = "retrieval"
-    shortlist: int = 8                            # key images verified in retrieval mode
-    mu: int = 8                                   # more than mu matches needed (paper)
-    planner: str = "dijkstra"                     # for the different-branch rule
-    alpha: float = 1.0                            # eq. (1) weights
-    beta: float = 1.0
-    max_candidates: int = 10                      # pair diagnostics returned per reply
+_LOC = LocalizerParams()
+
+
+class Params(MemoryParams, PlannerParams):
+    """Algorithm 2's settings (defaults: vmrt.memory.LocalizerParams); the planner and eq. (1)
+    weights serve its different-branch rule."""
+
+    mode: Literal["retrieval", "exhaustive"] = Field(_LOC.mode, description="exhaustive: the paper's, every key "
+                                                     "image; retrieval: a shortlist first")
+    shortlist: int = Field(_LOC.shortlist, ge=1, le=10000, description="key images verified in retrieval mode")
+    mu: int = Field(_LOC.mu, ge=3, le=10000, description="more than mu matches are needed (paper: mu > 8)")
+    lazy: bool = Field(_LOC.lazy, description="compute homographies only as far as the decision needs "
+                       "(same result); false: all of them, as the paper does")
+    max_candidates: int = Field(10, ge=0, le=10000, description="pair diagnostics returned per reply")
 
 
 def reply_from_result(r, max_candidates: int = 10) -> m.LocalizeReply:
@@ -54,13 +62,12 @@ def reply_from_result(r, max_candidates: int = 10) -> m.LocalizeReply:
 def run(node, params: Params) -> None:
     """Localize an image against the visual memory (Algorithm 2) on request."""
     from vmrt.errors import VmrtError
-    from vmrt.memory import CostParams, Localizer, LocalizerParams, load_memory
+    from vmrt.memory import Localizer, load_memory
     from vmrt.memory.storage import load_retrieval_index
 
     mem = load_memory(params.memory, load_images=False)
     loc = Localizer(mem, LocalizerParams(mode=params.mode, shortlist=params.shortlist, mu=params.mu,
-                                         planner=params.planner,
-                                         cost=CostParams(alpha=params.alpha, beta=params.beta)),
+                                         lazy=params.lazy, planner=params.planner, cost=params.cost()),
                     index=load_retrieval_index(params.memory, mem))
     node.log.info("localization: memory %s, %d key images, mode %s", params.memory, len(mem), params.mode)
     latest: m.Image | None = None

@@ -10,16 +10,14 @@ from __future__ import annotations
 
 import math
 
-from pydantic import BaseModel
 from vmrt import messages as m
 from vmrt.plugin import Service, plugin
 
+from vmrt_plugins.memory_params import MemoryParams, PlannerParams
 
-class Params(BaseModel):
-    memory: str                 # memory folder
-    planner: str = "dijkstra"   # dijkstra | astar | hops | matches
-    alpha: float = 1.0          # eq. (1) weights
-    beta: float = 1.0
+
+class Params(MemoryParams, PlannerParams):
+    """The memory, the planner and its eq. (1) weights."""
 
 
 @plugin(name="planning",
@@ -28,10 +26,10 @@ class Params(BaseModel):
 def run(node, params: Params) -> None:
     """Plan visual paths between key images on request."""
     from vmrt.errors import VmrtError
-    from vmrt.memory import CostParams, load_memory, make_planner
+    from vmrt.memory import load_memory, make_planner
 
     mem = load_memory(params.memory, load_images=False)
-    cost = CostParams(alpha=params.alpha, beta=params.beta)
+    cost = params.cost()
     planners = {params.planner: make_planner(params.planner, mem, cost)}
     node.log.info("planning: memory %s, %d key images, planner %s", params.memory, len(mem), params.planner)
     for ev in node.events():

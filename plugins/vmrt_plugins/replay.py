@@ -19,8 +19,7 @@ import threading
 import time
 
 from pydantic import BaseModel, Field
-from vmrt import bus
-from vmrt.errors import VmrtError
+
 from vmrt.plugin import plugin
 
 
@@ -52,15 +51,12 @@ def replay(node, params: ReplayParams):
     from vmrt.recording.reader import Recording
     from vmrt.recording.session import Replayer
 
-    session = getattr(node, "session", None)
-    if session is None:
-        raise VmrtError(f"node {node.name}: replay needs a Zenoh session (run it with `vmrt up`)")
     rec = Recording(params.path)
     stop = threading.Event()
-    _wait_nodes(node, session, params, stop)
+    _wait_nodes(node, params)
     if params.delay_s:
         time.sleep(params.delay_s)
-    rp = Replayer(session, rec, namespace=node.namespace, rate=params.rate, loop=params.loop, start_s=params.start,
+    rp = Replayer(node.publish_raw, rec, namespace=node.namespace, rate=params.rate, loop=params.loop, start_s=params.start,
                   topics=params.topics, exclude=params.exclude, stop=stop)
     th = threading.Thread(target=rp.run, name="vmrt-replay", daemon=True)
     th.start()
@@ -72,13 +68,12 @@ def replay(node, params: ReplayParams):
     node.log.info("replayed %d messages in %.2f s", sum(rp.stats.published.values()), rp.stats.duration_s)
 
 
-def _wait_nodes(node, session, params: ReplayParams, stop: threading.Event) -> None:
+def _wait_nodes(node, params: ReplayParams) -> None:
     pending = set(params.wait_for)
     t_end = time.monotonic() + params.wait_timeout_s
     while pending and time.monotonic() < t_end and not node.stopping:
         for name in list(pending):
-            replies = session.liveliness().get(bus.key(node.namespace, f"{bus.LIVELINESS}/{name}"), timeout=1.0)
-            if any(r.ok is not None for r in replies):
+            if node.node_alive(name):
                 pending.discard(name)
         if pending:
             time.sleep(0.1)

@@ -35,6 +35,62 @@ def suffix_of(namespace: str, full_key: str) -> str:
     return full_key[len(prefix):] if full_key.startswith(prefix) else full_key
 
 
+def full_key(namespace: str, pattern: str) -> str:
+    """``pattern`` under ``vmrt/<namespace>/``, unless it is already a full ``vmrt/...`` key."""
+    return pattern if pattern.startswith(ROOT + "/") else key(namespace, pattern)
+
+
+@dataclass(frozen=True, slots=True)
+class RawSample:
+    """A sample as it crossed the bus, not decoded: its full key, the header (the Zenoh
+    attachment, empty if none) and the payload bytes (one copy out of Zenoh's buffer)."""
+
+    key: str
+    header: bytes
+    payload: bytes
+
+
+def subscribe_raw(session, namespace: str, pattern: str, callback):
+    """Subscribe ``callback(RawSample)`` to ``pattern`` (relative to the namespace, or a full
+    key); called on Zenoh's thread. Returns the subscriber (``undeclare()`` it)."""
+
+    def on_sample(sample) -> None:
+        att = sample.attachment
+        callback(RawSample(str(sample.key_expr), att.to_bytes() if att is not None else b"", sample.payload.to_bytes()))
+
+    return session.declare_subscriber(full_key(namespace, pattern), on_sample)
+
+
+class RawPublisher:
+    """``put(suffix, header, payload)``: publish bytes as they are (a recording's, replayed),
+    one Zenoh publisher per key, declared on first use; :meth:`close` undeclares them."""
+
+    def __init__(self, session, namespace: str) -> None:
+        self.session = session
+        self.namespace = namespace
+        self._pubs: dict[str, object] = {}
+
+    def put(self, suffix: str, header: bytes, payload: bytes) -> None:
+        pub = self._pubs.get(suffix)
+        if pub is None:
+            pub = self._pubs[suffix] = self.session.declare_publisher(full_key(self.namespace, suffix))
+        pub.put(payload, attachment=header)
+
+    def close(self) -> None:
+        for p in self._pubs.values():
+            try:
+                p.undeclare()
+            except Exception:
+                pass
+        self._pubs.clear()
+
+
+def node_alive(session, namespace: str, name: str, timeout: float = 1.0) -> bool:
+    """True if node ``name``'s liveliness token is on the bus."""
+    replies = session.liveliness().get(key(namespace, f"{LIVELINESS}/{name}"), timeout=timeout)
+    return any(r.ok is not None for r in replies)
+
+
 def decode_sample(sample, where: str | None = None):
     """The vmrt message in a Zenoh sample or query (header in the attachment, blob in the
     payload); raises :class:`vmrt.errors.DecodeError` naming the key when it is not one."""
@@ -92,6 +148,8 @@ def zenoh_config(s: ZenohSettings):
     if s.connect or not s.config_file:
         conf.insert_json5("connect/endpoints", json.dumps(s.connect))
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(s.shared_memory))
+    # samples carry an HLC timestamp: latched outputs (Zenoh's advanced publisher cache) need it
+    conf.insert_json5("timestamping/enabled", "true")
     return conf
 
 

@@ -84,14 +84,25 @@ class ZenohConfig(_Strict):
     shared_memory: bool = True
 
 
-class RecordingConfig(_Strict):
-    enabled: bool = False
-    path: str = "recordings/{namespace}-{time}.mcap"
-    topics: list[str] = Field(default_factory=lambda: ["**"])
-    exclude: list[str] = Field(default_factory=list)
+class RecordingSettings(_Strict):
+    """How a session is recorded: one model for the config's ``recording`` section, the
+    ``recorder`` plugin's params and ``vmrt record``'s options."""
+
+    path: str = Field("recordings/{namespace}-{time}.mcap", description="output file; {namespace} and {time} expand")
+    topics: list[str] = Field(default_factory=lambda: ["**"], description="key patterns (relative to the namespace)")
+    exclude: list[str] = Field(default_factory=list, description="key patterns left out")
     compression: Literal["zstd", "lz4", "none"] = "zstd"
-    chunk_size: int = Field(4 * 1024 * 1024, gt=0)
-    max_backlog_mb: float = Field(1024.0, gt=0)
+    chunk_size: int = Field(4 * 1024 * 1024, gt=0, le=1 << 30, description="bytes per MCAP chunk (before compression)")
+    flush_period_s: float = Field(1.0, gt=0, le=3600, description="finish a chunk at least this often (bounds the "
+                                                               "loss of a SIGKILL)")
+    max_backlog_mb: float = Field(1024.0, gt=0, le=1e6, description="samples waiting to be written at most (MB); past "
+                                                               "it new ones are dropped, counted in the file's statistics")
+
+
+class RecordingConfig(RecordingSettings):
+    """The ``recording`` section: the settings, and whether the session is recorded."""
+
+    enabled: bool = False
 
 
 class ViewConfig(_Strict):
@@ -118,11 +129,8 @@ class Config(_Strict):
         added unless the config already has a node of that name."""
         names = {n.name for n in self.nodes}
         if self.recording.enabled and "recorder" not in names:
-            r = self.recording
             self.nodes.append(NodeConfig(name="recorder", plugin="recorder", restart="never",
-                                         params={"path": r.path, "topics": r.topics, "exclude": r.exclude,
-                                                 "compression": r.compression, "chunk_size": r.chunk_size,
-                                                 "max_backlog_mb": r.max_backlog_mb}))
+                                         params=self.recording.model_dump(exclude={"enabled"})))
         if self.view.enabled and "view" not in names:
             self.nodes.append(NodeConfig(name="view", plugin="live_view", params={"port": self.view.port}))
         return self

@@ -258,6 +258,21 @@ class Node:
         """Call the service at ``key_suffix`` and return its (first) reply."""
         raise NotImplementedError
 
+    # -- raw access: samples as bytes, not decoded (the recorder, replay, the live view) ----
+    def subscribe_raw(self, pattern: str, callback: Callable[[bus.RawSample], None]) -> Any:
+        """Call ``callback(RawSample)`` for every sample on ``pattern`` (a key pattern relative
+        to the namespace, or a full ``vmrt/...`` key), on the transport's thread. The
+        subscription ends with the node; the returned handle may ``undeclare()`` it sooner."""
+        raise NotImplementedError
+
+    def publish_raw(self, key_suffix: str, header: bytes, payload: bytes) -> None:
+        """Publish a header and payload as they are (no encoding, no seq or stamp filled in)."""
+        raise NotImplementedError
+
+    def node_alive(self, name: str, timeout: float = 1.0) -> bool:
+        """True if the node ``name`` of this session has joined the bus."""
+        raise NotImplementedError
+
 
 class ZenohNode(Node):
     """A node on a Zenoh session: subscribers, publishers, queryables, liveliness, status."""
@@ -276,9 +291,17 @@ class ZenohNode(Node):
             self._handles.append(session.declare_subscriber(bus.key(namespace, CLOCK_KEY), self._on_clock))
         for port_name, svc in spec.services.items():
             self._serve(port_name, svc)
-        for port_name in spec.outputs:
+        for port_name, out in spec.outputs.items():
             k = self.keys[port_name]
-            self._publishers[k] = session.declare_publisher(bus.key(namespace, k))
+            if out.latched:  # the last message is kept for subscribers that join later
+                import zenoh.ext
+
+                self._publishers[k] = zenoh.ext.declare_advanced_publisher(
+                    session, bus.key(namespace, k), cache=zenoh.ext.CacheConfig(max_samples=1),
+                    publisher_detection=True)
+            else:
+                self._publishers[k] = session.declare_publisher(bus.key(namespace, k))
+        self._raw_publisher = bus.RawPublisher(session, namespace)
         self._status_key = bus.key(namespace, f"{bus.STATUS}/{name}")
         self._token = session.liveliness().declare_token(bus.key(namespace, f"{bus.LIVELINESS}/{name}"))
         self._status_period = status_period
@@ -317,7 +340,14 @@ class ZenohNode(Node):
             # message out of a latest-only queue (a header with the right type and version
             # that then does not decode, a corrupt one, is queued first, and counted once)
 
-        self._handles.append(self.session.declare_subscriber(full, on_sample))
+        if self.spec.inputs[port_name].latched:  # also the last message published before we joined
+            import zenoh.ext
+
+            self._handles.append(zenoh.ext.declare_advanced_subscriber(
+                self.session, full, on_sample,
+                history=zenoh.ext.HistoryConfig(detect_late_publishers=True, max_samples=1)))
+        else:
+            self._handles.append(self.session.declare_subscriber(full, on_sample))
 
     def _resolve(self, port: str, arrival: list) -> Message | DecodeError:
         """An arrival's header decoded, by whichever thread gets to it first (Zenoh's, or the
@@ -411,6 +441,17 @@ class ZenohNode(Node):
         full = bus.key(self.namespace, key_suffix)
         return call_service(self.session, full, request, timeout)
 
+    def subscribe_raw(self, pattern: str, callback: Callable[[bus.RawSample], None]) -> Any:
+        handle = bus.subscribe_raw(self.session, self.namespace, pattern, callback)
+        self._handles.append(handle)
+        return handle
+
+    def publish_raw(self, key_suffix: str, header: bytes, payload: bytes) -> None:
+        self._raw_publisher.put(key_suffix, header, payload)
+
+    def node_alive(self, name: str, timeout: float = 1.0) -> bool:
+        return bus.node_alive(self.session, self.namespace, name, timeout)
+
     def _status_loop(self) -> None:
         while not self._stopping.wait(self._status_period):
             try:
@@ -422,6 +463,7 @@ class ZenohNode(Node):
 
     def close(self) -> None:
         self._stopping.set()
+        self._raw_publisher.close()
         for h in self._handles:
             try:
                 h.undeclare()

@@ -43,22 +43,27 @@ class Input:
     """A subscription: ``key`` suffix, message type, and how many unread messages to keep
     (older ones are dropped and counted: ``queue=1`` means "latest only").
     ``required=False`` marks an input the node works without (validation does not ask
-    for a provider)."""
+    for a provider). ``latched=True``: a node that subscribes after the last message was
+    published still receives it, from a ``latched`` output (ROS's transient-local; Zenoh's
+    advanced publisher cache and subscriber history)."""
 
     key: str
     type: type[Message]
     queue: int = 64
     doc: str = ""
     required: bool = True
+    latched: bool = False
 
 
 @dataclass(frozen=True)
 class Output:
-    """A publication: ``key`` suffix and message type."""
+    """A publication: ``key`` suffix and message type. ``latched=True`` keeps the last
+    message for subscribers that join later (their input must be ``latched`` too)."""
 
     key: str
     type: type[Message]
     doc: str = ""
+    latched: bool = False
 
 
 @dataclass(frozen=True)

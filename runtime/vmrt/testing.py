@@ -8,6 +8,8 @@ node.run_until_idle()            # runs the plugin until no event is left, then 
 assert node.sent["out"][0].vx == 0.2
 ```
 Time is simulated: :meth:`MockNode.advance` moves the session clock and fires timers.
+Raw samples (the recorder's, the live view's inputs) are fed with :meth:`MockNode.feed_raw`;
+raw publications land in :attr:`MockNode.raw_sent`.
 :class:`FakeSample` stands in for a Zenoh sample where a receiving path is tested alone.
 """
 
@@ -17,6 +19,7 @@ import collections
 import threading
 from typing import Any
 
+from vmrt import bus
 from vmrt.errors import VmrtError
 from vmrt.messages import Message
 from vmrt.node import Node
@@ -28,7 +31,7 @@ class MockNode(Node):
 
     def __init__(self, spec: PluginSpec, params: dict[str, Any] | None = None, *, name: str | None = None,
                  namespace: str = "nao", remap: dict[str, str] | None = None,
-                 services: dict[str, Any] | None = None) -> None:
+                 services: dict[str, Any] | None = None, alive: set[str] | None = None) -> None:
         super().__init__(spec, name or spec.name, namespace=namespace, sim_time=True, remap=remap)
         self.params = spec.params_model().model_validate(params or {})
         self.sent: dict[str, list[Message]] = collections.defaultdict(list)  # output port -> messages
@@ -37,12 +40,28 @@ class MockNode(Node):
         self.clock.advance(0.0)
         self._thread: threading.Thread | None = None
         self.error: BaseException | None = None
+        self._raw_subs: list[tuple[str, Any]] = []  # (full key pattern, callback)
+        self.raw_sent: list[bus.RawSample] = []
+        self.alive = set(alive or ())  # node names node_alive() reports as up
 
     # scripted inputs ----------------------------------------------------------------------
     def feed(self, port: str, msg: Message) -> None:
         if port not in self.spec.inputs:
             raise VmrtError(f"{self.spec.name} has no input {port!r} (inputs: {', '.join(self.spec.inputs)})")
         self._deliver_input(port, msg)
+
+    def feed_raw(self, key: str, header: bytes, payload: bytes = b"") -> int:
+        """Deliver a raw sample on ``key`` (suffix or full key) to the matching
+        :meth:`subscribe_raw` callbacks; returns how many received it."""
+        from vmrt.config import _key_matches
+
+        full = bus.full_key(self.namespace, key)
+        n = 0
+        for pattern, cb in list(self._raw_subs):
+            if _key_matches(pattern, full):
+                cb(bus.RawSample(full, header, payload))
+                n += 1
+        return n
 
     def request(self, port: str, msg: Message) -> None:
         """Send a service request; the reply is appended to :attr:`replies`."""
@@ -115,6 +134,24 @@ class MockNode(Node):
             return self._services[key_suffix](request)
         except KeyError:
             raise VmrtError(f"MockNode: no scripted service at {key_suffix!r}") from None
+
+    def subscribe_raw(self, pattern: str, callback) -> Any:
+        entry = (bus.full_key(self.namespace, pattern), callback)
+        self._raw_subs.append(entry)
+        subs = self._raw_subs
+
+        class _Handle:
+            def undeclare(self) -> None:
+                if entry in subs:
+                    subs.remove(entry)
+
+        return _Handle()
+
+    def publish_raw(self, key_suffix: str, header: bytes, payload: bytes) -> None:
+        self.raw_sent.append(bus.RawSample(bus.full_key(self.namespace, key_suffix), header, payload))
+
+    def node_alive(self, name: str, timeout: float = 1.0) -> bool:
+        return name in self.alive
 
 
 class FakeZBytes:

@@ -12,6 +12,9 @@ import typer
 from rich.table import Table
 
 from vmrt.cli.common import ConnectOpt, NamespaceOpt, out
+from vmrt.config import RecordingSettings
+
+_REC = RecordingSettings.model_fields  # `vmrt record`'s defaults and help are the recording settings'
 
 bag_app = typer.Typer(help="Inspect and repair MCAP recordings.", no_args_is_help=True)
 
@@ -25,29 +28,42 @@ def record(
     output: Path = typer.Option(..., "--output", "-o", help="MCAP file to write ({namespace}, {time} expand)."),
     exclude: Optional[List[str]] = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
     duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
-    compression: str = typer.Option("zstd", "--compression", help="zstd | lz4 | none"),
-    chunk_size: int = typer.Option(4 * 1024 * 1024, "--chunk-size", help="Bytes per MCAP chunk."),
-    max_backlog_mb: float = typer.Option(1024.0, "--max-backlog-mb", min=1.0,
-                                         help="Samples waiting to be written at most (MB); past it new ones are "
-                                              "dropped and counted."),
+    compression: str = typer.Option(_REC["compression"].default, "--compression", help="zstd | lz4 | none"),
+    chunk_size: int = typer.Option(_REC["chunk_size"].default, "--chunk-size",
+                                   help=_REC["chunk_size"].description),
+    flush_period_s: float = typer.Option(_REC["flush_period_s"].default, "--flush-period-s",
+                                         help=_REC["flush_period_s"].description),
+    max_backlog_mb: float = typer.Option(_REC["max_backlog_mb"].default, "--max-backlog-mb",
+                                         help=_REC["max_backlog_mb"].description),
     namespace: str = NamespaceOpt,
     connect: Optional[List[str]] = ConnectOpt,
 ) -> None:
     """Record key expressions of a running session to an MCAP file, until Ctrl-C."""
-    from vmrt import bus
-    from vmrt.recording.session import SessionRecorder
-    from vmrt.recording.writer import Recorder, expand_path
+    import functools
 
+    import pydantic
+
+    from vmrt import bus
+    from vmrt.errors import VmrtError
+    from vmrt.recording.session import start_recording
+
+    try:
+        settings = RecordingSettings(path=str(output), topics=list(keys or ["**"]), exclude=list(exclude or []),
+                                     compression=compression, chunk_size=chunk_size, flush_period_s=flush_period_s,
+                                     max_backlog_mb=max_backlog_mb)
+    except pydantic.ValidationError as e:
+        raise VmrtError("; ".join(f"--{str(x['loc'][0]).replace('_', '-')}: {x['msg']}" for x in e.errors())) from None
     session = bus.open_session(bus.tool_settings(namespace, connect))
-    path = expand_path(str(output), namespace)
-    rec = Recorder(path, namespace=namespace, compression=compression, chunk_size=chunk_size,
-                   metadata={"node": "vmrt record"})
-    sr = SessionRecorder(session, rec, namespace=namespace, topics=list(keys or ["**"]), exclude=list(exclude or []),
-                         max_backlog_bytes=int(max_backlog_mb * 1e6))
+    try:
+        sr = start_recording(functools.partial(bus.subscribe_raw, session, namespace), settings,
+                             namespace=namespace, metadata={"node": "vmrt record"})
+    except BaseException:
+        session.close()
+        raise
+    rec, path = sr.recorder, sr.recorder.path
     stop = threading.Event()
     old = _stop_on_signals(stop)
     try:
-        sr.start()
         out.print(f"[vmrt] recording {', '.join(sr.topics)} to {path} (Ctrl-C to stop)", markup=False)
         stop.wait(duration)
     finally:
@@ -103,15 +119,17 @@ def replay(
         settings = bus.ZenohSettings(mode="peer", listen=[f"tcp/127.0.0.1:{bus.free_tcp_port()}"])
         out.print(f"[vmrt] no running session for {ns!r}: publishing on {settings.listen[0]}", markup=False)
     session = bus.open_session(settings)
+    publisher = bus.RawPublisher(session, ns)
     stop = threading.Event()
     old = _stop_on_signals(stop)
     try:
-        rp = Replayer(session, rec, namespace=ns, rate=rate, loop=loop, start_s=start, topics=topics, exclude=exclude,
+        rp = Replayer(publisher.put, rec, namespace=ns, rate=rate, loop=loop, start_s=start, topics=topics, exclude=exclude,
                       stop=stop)
         out.print(f"[vmrt] replaying {file} ({len(rp.keys)} keys) at rate {rate:g} under vmrt/{ns}", markup=False)
         time.sleep(0.3)  # let subscribers' interest reach us
         st = rp.run()
     finally:
+        publisher.close()
         session.close()
         for s, h in old.items():
             signal.signal(s, h)

@@ -66,10 +66,12 @@ def schema() -> None:
 
 
 def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable output.")) -> None:
-    """List the installed plugins with their inputs, outputs, services and parameters."""
-    from vmrt.registry import discover
+    """List the installed plugins (inputs, outputs, services, parameters) and what each swap
+    point offers (QP backends, planners, feature methods, servoing laws)."""
+    from vmrt.registry import discover, swap_points
 
     reg = discover()
+    points = swap_points()
     rows = []
     for name, spec in sorted(reg.plugins.items()):
         params = {k: {"type": _type_name(f.annotation), "default": _jsonable(f.get_default(call_default_factory=True))}
@@ -82,7 +84,7 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable
             "params": params,
         })
     if as_json:
-        out.print_json(json.dumps({"plugins": rows, "broken": reg.broken}))
+        out.print_json(json.dumps({"plugins": rows, "swap_points": points, "broken": reg.broken}))
         return
     t = Table(title="vmrt plugins", show_lines=True)
     for col in ("plugin", "inputs", "outputs / services", "params"):
@@ -92,6 +94,12 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable
         t.add_row(f"[bold]{r['name']}[/bold]\n{r['doc']}", "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
                   ports, "\n".join(f"{k}: {v['type']} = {v['default']}" for k, v in r["params"].items()))
     out.print(t)
+    sp = Table(title="swap points (registries a plugin package can extend)")
+    sp.add_column("swap point")
+    sp.add_column("installed", overflow="fold")
+    for point, names in points.items():
+        sp.add_row(point, ", ".join(names))
+    out.print(sp)
     for name, why in sorted(reg.broken.items()):
         err.print(f"[yellow]plugin {name!r} failed to load: {why}[/yellow]")
 

@@ -1,8 +1,9 @@
 """Visual path planning: getShortestPath of Algorithms 1 and 2 (paper Sec. IV).
 
 A planner turns (from key image, to key image) into a visual path I* = {I_1*, ..., I_n*}
-(the sequence of key-image ids, both ends included) and its cost. Planners are selected
-by name (``make_planner``):
+(the sequence of key-image ids, both ends included) and its cost. Planners are a registry
+selected by name (``make_planner``; a package adds one with :func:`register_planner`, or
+through the ``vmrt_planners`` hook):
 
 - ``dijkstra`` (default, the paper's): Dijkstra over the eq. (1) edge costs.
 - ``astar``: A* over the same eq. (1) costs with the admissible heuristic
@@ -29,8 +30,6 @@ from vmrt.errors import VmrtError
 
 from .costs import CostParams, weighted_graph
 from .graph import VisualMemory
-
-PLANNERS = ("dijkstra", "astar", "hops", "matches")
 
 
 @dataclass(frozen=True)
@@ -65,14 +64,12 @@ class Planner:
     def __init__(self, memory: VisualMemory, params: CostParams | None = None) -> None:
         self.memory = memory
         self.params = params or CostParams()
-        self._g = weighted_graph(memory, self._metric_params())
+        self._g = self._metric_graph()
         self._g_eq1 = weighted_graph(memory, self.params)
-        if self.name == "hops":
-            for _, _, d in self._g.edges(data=True):
-                d["cost"] = 1.0
 
-    def _metric_params(self) -> CostParams:
-        return self.params
+    def _metric_graph(self) -> nx.DiGraph:
+        """The graph the planner searches, its edges' ``cost`` in the planner's metric."""
+        return weighted_graph(self.memory, self.params)
 
     def _check(self, n: int) -> int:
         if n not in self.memory:
@@ -130,17 +127,24 @@ class HopsPlanner(Planner):
 
     name = "hops"
 
+    def _metric_graph(self) -> nx.DiGraph:
+        g = weighted_graph(self.memory, self.params)
+        for _, _, d in g.edges(data=True):
+            d["cost"] = 1.0
+        return g
+
 
 class MatchesPlanner(Planner):
     """eq. (1) with beta = 0: the visual term only."""
 
     name = "matches"
 
-    def _metric_params(self) -> CostParams:
-        return replace(self.params, beta=0.0)
+    def _metric_graph(self) -> nx.DiGraph:
+        return weighted_graph(self.memory, replace(self.params, beta=0.0))
 
 
-_REGISTRY: dict[str, Callable[..., Planner]] = {
+#: name -> factory(memory, cost params) of a planner
+PLANNERS: dict[str, Callable[[VisualMemory, CostParams | None], Planner]] = {
     "dijkstra": DijkstraPlanner,
     "astar": AStarPlanner,
     "hops": HopsPlanner,
@@ -148,13 +152,25 @@ _REGISTRY: dict[str, Callable[..., Planner]] = {
 }
 
 
+def register_planner(name: str, factory: Callable[[VisualMemory, CostParams | None], Planner]) -> None:
+    """Make ``make_planner(name, ...)`` return ``factory(memory, params)``."""
+    PLANNERS[name] = factory
+
+
+def available_planners() -> list[str]:
+    return list(PLANNERS)
+
+
+def check_planner_name(name: str) -> None:
+    """VmrtError naming the valid planners if ``name`` is not one."""
+    if name not in PLANNERS:
+        raise VmrtError(f"unknown planner {name!r} (valid: {', '.join(PLANNERS)})")
+
+
 def make_planner(name: str, memory: VisualMemory, params: CostParams | None = None) -> Planner:
-    """The planner called ``name`` (one of PLANNERS) over ``memory``."""
-    try:
-        cls = _REGISTRY[name]
-    except KeyError:
-        raise VmrtError(f"unknown planner {name!r} (valid: {', '.join(PLANNERS)})") from None
-    return cls(memory, params)
+    """The planner called ``name`` (a key of PLANNERS) over ``memory``."""
+    check_planner_name(name)
+    return PLANNERS[name](memory, params)
 
 
 def get_shortest_path(memory: VisualMemory, start: int, goal: int,

@@ -1,6 +1,10 @@
-"""Recording from and replaying onto a live Zenoh session.
+"""Recording from and replaying onto a live session, through raw (undecoded) samples.
 
-- :class:`SessionRecorder`: subscribes to key expressions; the Zenoh callback only
+Both take the bus as functions, so a plugin passes its node's public raw API
+(``node.subscribe_raw``, ``node.publish_raw``) and a command a bare Zenoh session
+(:func:`vmrt.bus.subscribe_raw`, :class:`vmrt.bus.RawPublisher`).
+
+- :class:`SessionRecorder`: subscribes to key expressions; the transport's callback only
   queues ``(key, attachment, payload, receive time)``; one writer thread transcodes and
   writes, so a slow chunk compression never stalls reception. The queue holds at most
   ``max_backlog_bytes``: past that (a disk or a compression that cannot keep up), new
@@ -20,30 +24,30 @@ import queue
 import threading
 import time
 from dataclasses import dataclass, field
-from typing import Callable
+from typing import Any, Callable
 
 from vmrt import bus
+from vmrt.config import RecordingSettings
 from vmrt.messages import Clock
 from vmrt.recording.reader import Recording, matches_any
-from vmrt.recording.writer import Recorder
+from vmrt.recording.writer import Recorder, expand_path
 
 log = logging.getLogger("vmrt.recording")
 
 CLOCK = "clock"
-DEFAULT_MAX_BACKLOG_BYTES = 1 << 30  # 1 GiB: ~20 s of 640 x 480 RGB at 30 Hz plus the rest
 
 
-def full_key(namespace: str, pattern: str) -> str:
-    return pattern if pattern.startswith(bus.ROOT + "/") else bus.key(namespace, pattern)
+Subscribe = Callable[[str, Callable[[bus.RawSample], None]], Any]  # (pattern, callback) -> handle
+Publish = Callable[[str, bytes, bytes], None]  # (key suffix, header, payload)
 
 
 class SessionRecorder:
-    """Record ``topics`` (key patterns relative to the namespace) minus ``exclude``."""
+    """Record ``topics`` (key patterns relative to the namespace) minus ``exclude``;
+    ``subscribe(pattern, callback)`` is the bus (``node.subscribe_raw``)."""
 
-    def __init__(self, session, recorder: Recorder, *, namespace: str, topics: list[str] | None = None,
-                 exclude: list[str] | None = None, flush_period_s: float = 1.0,
-                 max_backlog_bytes: int = DEFAULT_MAX_BACKLOG_BYTES) -> None:
-        self.session = session
+    def __init__(self, subscribe: Subscribe, recorder: Recorder, *, namespace: str, topics: list[str] | None = None,
+                 exclude: list[str] | None = None, flush_period_s: float, max_backlog_bytes: int) -> None:
+        self.subscribe = subscribe
         self.recorder = recorder
         self.namespace = namespace
         self.topics = list(topics or ["**"])
@@ -70,16 +74,15 @@ class SessionRecorder:
     def start(self) -> None:
         self._thread.start()
         for t in self.topics:
-            self._subs.append(self.session.declare_subscriber(full_key(self.namespace, t), self._on_sample))
+            self._subs.append(self.subscribe(t, self._on_sample))
 
-    def _on_sample(self, sample) -> None:
+    def _on_sample(self, sample: bus.RawSample) -> None:
         t = time.time_ns()
-        att, pay = sample.attachment, sample.payload
-        n = len(pay) + (len(att) if att is not None else 0)
+        n = len(sample.payload) + len(sample.header)
         with self._qlock:
             backlog = self._queued_bytes - self._done_bytes
             if backlog + n > self.max_backlog_bytes and self._queued > self._done:
-                key = str(sample.key_expr)
+                key = sample.key
                 k = self.dropped[key] = self.dropped.get(key, 0) + 1
                 if k == 1:
                     log.warning("recorder: backlog over %.0f MB, dropping samples on %s (writing cannot keep up; "
@@ -89,7 +92,7 @@ class SessionRecorder:
             self._queued_bytes += n
             self.max_backlog = max(self.max_backlog, self._queued - self._done)
             self.max_backlog_bytes_seen = max(self.max_backlog_bytes_seen, backlog + n)
-        self._q.put((str(sample.key_expr), att.to_bytes() if att is not None else b"", pay.to_bytes(), t))
+        self._q.put((sample.key, sample.header, sample.payload, t))
 
     def _wanted(self, key: str, cache: dict[str, bool]) -> bool:
         ok = cache.get(key)
@@ -144,6 +147,17 @@ class SessionRecorder:
             raise self.error
 
 
+def start_recording(subscribe: Subscribe, settings: RecordingSettings, *, namespace: str,
+                    metadata: dict[str, str] | None = None) -> SessionRecorder:
+    """Open the file of ``settings`` and start recording what ``subscribe`` delivers."""
+    rec = Recorder(expand_path(settings.path, namespace), namespace=namespace, compression=settings.compression,
+                   chunk_size=settings.chunk_size, metadata=metadata)
+    sr = SessionRecorder(subscribe, rec, namespace=namespace, topics=settings.topics, exclude=settings.exclude,
+                         flush_period_s=settings.flush_period_s, max_backlog_bytes=int(settings.max_backlog_mb * 1e6))
+    sr.start()
+    return sr
+
+
 @dataclass
 class ReplayStats:
     published: dict[str, int] = field(default_factory=dict)
@@ -154,9 +168,10 @@ class ReplayStats:
 
 
 class Replayer:
-    """Publish a recording onto ``session`` under ``namespace`` (default: the recorded one)."""
+    """Publish a recording under ``namespace`` (default: the recorded one) through
+    ``publish(suffix, header, payload)`` (``node.publish_raw``)."""
 
-    def __init__(self, session, recording: Recording, *, namespace: str | None = None, rate: float = 1.0,
+    def __init__(self, publish: Publish, recording: Recording, *, namespace: str | None = None, rate: float = 1.0,
                  loop: bool = False, start_s: float = 0.0, topics: list[str] | None = None,
                  exclude: list[str] | None = None, clock: bool | None = None, clock_hz: float = 100.0,
                  stop: threading.Event | None = None, on_message: Callable | None = None) -> None:
@@ -164,7 +179,7 @@ class Replayer:
             from vmrt.errors import VmrtError
 
             raise VmrtError(f"replay: --rate must be > 0, got {rate}")
-        self.session = session
+        self.publish = publish
         self.rec = recording
         self.namespace = namespace or recording.namespace or "nao"
         self.rate = rate
@@ -181,13 +196,6 @@ class Replayer:
         self.stop_event = stop or threading.Event()
         self.on_message = on_message
         self.stats = ReplayStats()
-        self._pubs: dict[str, object] = {}
-
-    def _publisher(self, suffix: str):
-        pub = self._pubs.get(suffix)
-        if pub is None:
-            pub = self._pubs[suffix] = self.session.declare_publisher(bus.key(self.namespace, suffix))
-        return pub
 
     def run(self) -> ReplayStats:
         """Publish until the end (or forever with ``loop``), or until :attr:`stop_event` is set."""
@@ -211,7 +219,7 @@ class Replayer:
                             break
                         h, p = codec.encode(Clock(stamp=(t_begin / 1e9) + next_clock, seq=clock_seq,
                                                   realtime_factor=self.rate))
-                        self._publisher(CLOCK).put(p, attachment=h)
+                        self.publish(CLOCK, h, p)
                         clock_seq += 1
                         self.stats.clock_synthesized += 1
                         next_clock += 1.0 / self.clock_hz
@@ -219,7 +227,7 @@ class Replayer:
                 if self.stop_event.is_set():
                     break
                 self.stats.max_lag_s = max(self.stats.max_lag_s, time.monotonic() - due)
-                self._publisher(r.suffix).put(r.payload, attachment=r.header)
+                self.publish(r.suffix, r.header, r.payload)
                 self.stats.published[r.suffix] = self.stats.published.get(r.suffix, 0) + 1
                 if self.on_message is not None:
                     self.on_message(r)
@@ -227,12 +235,6 @@ class Replayer:
             if not self.loop:
                 break
         self.stats.duration_s = time.monotonic() - wall0
-        for p in self._pubs.values():
-            try:
-                p.undeclare()
-            except Exception:
-                pass
-        self._pubs.clear()
         return self.stats
 
     def _wait_until(self, t: float) -> None:

@@ -21,6 +21,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from vmrt import bus, codec
+from vmrt.config import RecordingSettings
 from vmrt.errors import DecodeError, VmrtError
 from vmrt.messages import Message, Pose
 from vmrt.recording import transcode as tc
@@ -29,6 +30,8 @@ PROFILE = "vmrt"
 FORMAT = "1"
 META_SESSION = "vmrt"  # metadata record: namespace, started, format
 META_STATS = "vmrt.recorder"  # metadata record at close: per-key counts and gaps (JSON)
+
+_DEFAULTS = RecordingSettings()  # the library defaults are the config's
 
 
 @dataclass
@@ -81,8 +84,8 @@ def expand_path(path: str, namespace: str, now: _dt.datetime | None = None) -> P
 class Recorder:
     """An MCAP file being written. Not thread-safe: one writer thread calls :meth:`write`."""
 
-    def __init__(self, path: str | os.PathLike, *, namespace: str = "nao", compression: str = "zstd",
-                 chunk_size: int = 4 * 1024 * 1024, metadata: dict[str, str] | None = None) -> None:
+    def __init__(self, path: str | os.PathLike, *, namespace: str = "nao", compression: str = _DEFAULTS.compression,
+                 chunk_size: int = _DEFAULTS.chunk_size, metadata: dict[str, str] | None = None) -> None:
         from mcap.writer import Writer
 
         self.path = Path(path)

@@ -1,0 +1,43 @@
+"""Test doubles of the runtime's integration tests, not offered to users as plugins: the
+suite adds them with ``VMRT_PLUGINS`` (tests/conftest.py), so node processes find them too.
+
+- ``stubborn``: like the example ``ticker``, but ignores SIGTERM (the launcher's grace-period kill);
+- ``crasher``: publishes, then raises after ``after_s`` (restart policies).
+"""
+
+from __future__ import annotations
+
+import signal
+import time
+
+from pydantic import BaseModel
+
+from vmrt import messages as m
+from vmrt.plugin import Output, plugin
+from vmrt_plugins.examples import TickerParams
+
+
+@plugin(name="stubborn", outputs={"out": Output("example/ticks", m.Event)}, params=TickerParams)
+def stubborn(node, params: TickerParams):
+    """Ignore SIGTERM and keep publishing: only SIGKILL stops it."""
+    signal.signal(signal.SIGTERM, signal.SIG_IGN)
+    n = 0
+    while True:
+        node.send("out", m.Event(kind="tick", text="stubborn", data={"n": n}))
+        n += 1
+        time.sleep(1.0 / params.rate_hz)
+
+
+class CrasherParams(BaseModel):
+    after_s: float = 0.5
+
+
+@plugin(name="crasher", outputs={"out": Output("example/ticks", m.Event)}, params=CrasherParams)
+def crasher(node, params: CrasherParams):
+    """Publish for after_s seconds, then crash (to test restart policies)."""
+    t0 = time.monotonic()
+    node.every(0.05)
+    for ev in node.events():
+        node.send("out", m.Event(kind="tick", text="crasher"))
+        if time.monotonic() - t0 > params.after_s:
+            raise RuntimeError("crasher: crashing as asked")
