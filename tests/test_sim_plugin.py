@@ -97,3 +97,19 @@ def test_lockstep_waits_for_the_controller():
     assert node.error is None and node.now() == pytest.approx(0.3)
     # every published clock tick was answered before the next one: no tick skipped by the controller
     assert len(node.sent["clock"]) == 30 and sorted(set(lags)) == list(range(1, 31))
+
+
+def test_sim_command_runs_the_node_through_the_launcher():
+    """`python -m vmrt_sim run`: options are SimParams fields; the node is launched as
+    `vmrt up` launches it and ends with its simulated duration; a bad value is exit 2."""
+    import subprocess
+    import sys
+
+    r = subprocess.run([sys.executable, "-m", "vmrt_sim", "run", "--world", "corridor", "--duration", "1.0",
+                        "--camera-hz", "2", "--realtime-factor", "0", "--no-sway"],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 0, r.stdout + r.stderr
+    assert "sim: running (pid" in r.stdout and "sim ended, exit code 0" in r.stdout
+    bad = subprocess.run([sys.executable, "-m", "vmrt_sim", "run", "--mode", "flying"], capture_output=True,
+                         text=True, timeout=60)
+    assert bad.returncode == 2 and "nodes.sim.params.mode" in bad.stderr and "Traceback" not in bad.stderr

@@ -3,19 +3,19 @@
     python -m vmrt_sim worlds                              # built-in worlds and their routes
     python -m vmrt_sim render corridor 1 1 0 -o view.png   # one camera image at a base pose
     python -m vmrt_sim teach corridor serpentine -o runs/corridor --speed 0.15 --frame-hz 5
-    python -m vmrt_sim run --world corridor --mode dynamic --viewer          # no bus, watch it
-    python -m vmrt_sim run --world corridor --listen tcp/127.0.0.1:7447      # the node on Zenoh
+    python -m vmrt_sim run --world corridor --mode dynamic --viewer          # the node alone, watch it
+    python -m vmrt_sim run --world corridor --listen tcp/127.0.0.1:7447      # ... listening there
 
 In a session, start the node from a config instead (``vmrt up``; plugin ``mujoco_sim``).
 """
 
 from __future__ import annotations
 
+import inspect
 import json
-import math
-import os
+import typing
 from pathlib import Path
-from typing import Optional
+from typing import Literal, Optional
 
 import typer
 
@@ -79,51 +79,73 @@ def teach(world: str, route: str, output: Path = typer.Option(..., "-o", "--outp
     typer.echo(f"{len(run.frames)} frames -> {output}")
 
 
-@app.command()
-def run(world: str = "open_room", mode: str = "kinematic", seed: int = 0, camera_hz: float = 10.0,
-        realtime_factor: float = typer.Option(1.0, help="simulated s per wall s; 0 = as fast as possible"),
-        duration: float = typer.Option(0.0, help="simulated s, 0 = until Ctrl-C"),
-        viewer: bool = typer.Option(False, help="open MuJoCo's viewer (needs a display)"),
-        start: Optional[str] = typer.Option(None, help="start pose 'x,y,yaw'"),
-        listen: list[str] = typer.Option([], help="run on Zenoh: endpoint(s) to listen on"),
-        connect: list[str] = typer.Option([], help="run on Zenoh: endpoint(s) to connect to"),
-        namespace: str = "nao") -> None:
-    """Run the simulator node: standalone (no bus), or on Zenoh with --listen/--connect."""
-    params = {"world": world, "mode": mode, "seed": seed, "camera_hz": camera_hz,
-              "realtime_factor": realtime_factor, "duration": duration, "viewer": viewer}
-    if start:
+def _run(namespace: str, listen: list[str], connect: list[str], wall_s: float | None, **options) -> None:
+    """Launch the sim node alone, through the launcher of `vmrt up` (same process, health,
+    shutdown); ``options`` are SimParams fields given on the command line."""
+    from vmrt.config import Config
+    from vmrt.launcher import Launcher
+    from vmrt.registry import discover
+
+    params = {k: v for k, v in options.items() if v is not None}
+    if isinstance(params.get("start"), str):
         try:
-            params["start"] = [float(v) for v in start.split(",")]
+            params["start"] = [float(v) for v in params["start"].split(",")]
         except ValueError:
-            _fail(VmrtError(f"--start {start!r}: expected 'x,y,yaw'"))
-    if listen or connect:
-        from vmrt import process
-        from vmrt.bus import ZenohSettings
-
-        rec = process.LaunchRecord(name="sim", plugin="mujoco_sim", params=params, namespace=namespace,
-                                   sim_time=True, zenoh=ZenohSettings(listen=list(listen), connect=list(connect)).to_json())
-        os.environ[process.ENV] = rec.to_env()
-        raise typer.Exit(process.main())
-    from vmrt_sim.params import SimParams
-    from vmrt_sim.runner import SimRunner
-
+            _fail(VmrtError(f"--start {params['start']!r}: expected 'x,y,yaw'"))
     try:
-        p = SimParams.model_validate(params)
-        r = SimRunner(p, publish=lambda name, msg: typer.echo(f"[{msg.stamp:8.2f}] {msg.kind}: {msg.text}")
-                      if name == "events" else None)
-    except VmrtError as e:
-        _fail(e)
+        cfg = Config.model_validate({"namespace": namespace, "zenoh": {"listen": listen, "connect": connect},
+                                     "nodes": [{"name": "sim", "plugin": "mujoco_sim", "params": params,
+                                                "restart": "never"}]})
     except ValueError as e:  # pydantic
         _fail(VmrtError(str(e).replace("\n", "; ")))
-    try:
-        r.run()
-    except KeyboardInterrupt:
-        pass
-    finally:
-        x, y, yaw = r.sim.base_pose()
-        typer.echo(f"stopped at t={r.now:.2f} s, base ({x:.2f}, {y:.2f}, {math.degrees(yaw):.0f} deg), "
-                   f"{r.frames} images")
-        r.close()
+    cfg.source = "python -m vmrt_sim run"
+    reg = discover()
+    from vmrt.config import validate
+
+    problems = validate(cfg, reg)
+    if problems:
+        for line in problems:
+            typer.secho(f"error: {line}", fg="red", err=True)
+        raise typer.Exit(2)
+    raise typer.Exit(Launcher(cfg, reg).run(wall_s))
+
+
+def _sim_options() -> list[inspect.Parameter]:
+    """One ``--name`` option per SimParams field: its default and description are the model's
+    (the config's ``params`` of a ``mujoco_sim`` node take the same names)."""
+    from vmrt_sim.params import SimParams
+
+    out = []
+    for name, f in SimParams.model_fields.items():
+        flag = "--" + name.replace("_", "-")
+        ann = f.annotation
+        if name == "start":
+            ann, default = Optional[str], None
+            help_ = "start pose 'x,y,yaw' (default: the world's)"
+        else:
+            if typing.get_origin(ann) is Literal:
+                ann = str
+            default, help_ = f.default, f.description or ""
+            if ann is bool:
+                flag = f"{flag}/--no-{name.replace('_', '-')}"
+        out.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=ann,
+                                     default=typer.Option(default, flag, help=help_)))
+    return out
+
+
+def run(namespace: str = "nao", listen: list[str] = typer.Option([], help="endpoint(s) to listen on"),
+        connect: list[str] = typer.Option([], help="endpoint(s) to connect to"),
+        session_duration: Optional[float] = typer.Option(None, "--for", help="wall seconds before stopping"),
+        **options) -> None:
+    """Run the simulator node alone, through the launcher of `vmrt up` (on local Zenoh peers
+    unless --listen/--connect); every SimParams field is an option."""
+    _run(namespace, listen, connect, session_duration, **options)
+
+
+run.__signature__ = inspect.Signature(  # type: ignore[attr-defined]
+    [p for p in inspect.signature(run).parameters.values() if p.kind != inspect.Parameter.VAR_KEYWORD]
+    + _sim_options())
+app.command()(run)
 
 
 if __name__ == "__main__":

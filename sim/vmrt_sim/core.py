@@ -29,7 +29,10 @@ import numpy as np  # noqa: E402
 from vmrt.errors import VmrtError  # noqa: E402
 
 from .model import JOINT_NAMES, STAND_POSTURE  # noqa: E402
+from .params import SimParams  # noqa: E402
 from .worlds import World, build_world  # noqa: E402
+
+_P = SimParams()  # the library's defaults are the sim node's
 
 MODES = ("kinematic", "dynamic")
 CAMERA = "CameraTop"
@@ -87,14 +90,14 @@ def integrate_body_twist(x: float, y: float, yaw: float, vx: float, vy: float, w
 class Simulation:
     """A Nao in a world. See the module docstring for modes and frames.
 
-    ``camera_hz`` is carried for the node (how often it renders); ``render_camera`` renders
-    on demand. ``fall_height`` (m, torso height) and ``fall_tilt`` (rad, torso tilt from
-    vertical) define a fall in dynamic mode.
+    ``render_camera`` renders on demand (the node decides how often). ``fall_height`` (m,
+    torso height) and ``fall_tilt`` (rad, torso tilt from vertical) define a fall in dynamic
+    mode. The defaults are the sim node's (:class:`vmrt_sim.params.SimParams`).
     """
 
-    def __init__(self, world: World | str = "open_room", mode: str = "kinematic", camera_hz: float = 10.0,
-                 width: int = 640, height: int = 480, seed: int = 0, sway: Sway | bool = True,
-                 fall_height: float = 0.2, fall_tilt: float = 0.8,
+    def __init__(self, world: World | str = _P.world, mode: str = _P.mode, width: int = _P.width,
+                 height: int = _P.height, seed: int = _P.seed, sway: Sway | bool = _P.sway,
+                 fall_height: float = _P.fall_height, fall_tilt: float = _P.fall_tilt,
                  start: tuple[float, float, float] | None = None) -> None:
         if mode not in MODES:
             raise VmrtError(f"Simulation: unknown mode {mode!r} (known: {', '.join(MODES)})")
@@ -102,7 +105,6 @@ class Simulation:
             raise VmrtError(f"Simulation: bad image size {width} x {height}")
         self.world = world if isinstance(world, World) else build_world(world, seed=seed)
         self.mode = mode
-        self.camera_hz = float(camera_hz)
         self.width, self.height = int(width), int(height)
         self.sway = sway if isinstance(sway, Sway) else Sway(enabled=bool(sway))
         self.fall_height, self.fall_tilt = float(fall_height), float(fall_tilt)

@@ -37,7 +37,7 @@ class SimRunner:
         self.publish = publish
         self.clock = clock
         self.log = log or logging.getLogger("vmrt_sim")
-        self.sim = Simulation(params.world, mode=params.mode, camera_hz=params.camera_hz, width=params.width,
+        self.sim = Simulation(params.world, mode=params.mode, width=params.width,
                               height=params.height, seed=params.seed, sway=Sway(enabled=params.sway),
                               fall_height=params.fall_height, fall_tilt=params.fall_tilt, start=params.start)
         self.K = self.sim.camera_intrinsics()
