@@ -131,3 +131,29 @@ def test_build_from_recording(tmp_path):
     assert "key images" in r.output
     with pytest.raises(VmrtError, match="no vmrt.Image messages"):
         frames_from_recording(tmp_path / "run.mcap", topic="camera/bottom/image")
+
+
+def test_ensure_memory_teaches_once_then_reuses_and_never_overwrites_a_foreign_one(tmp_path):
+    """The main job's cache: the memory described by the config's memory.teach is taught
+    when missing, reused when present, and a folder holding another memory is refused."""
+    from vmrt.cli.memory import ensure_memory
+    from vmrt.config import MemoryConfig
+    from vmrt.memory import load_memory
+    from vmrt.memory.storage import MANIFEST
+
+    cfg = MemoryConfig.model_validate({"path": str(tmp_path / "m"),
+                                       "teach": {"world": "corridor", "route": "first_leg", "speed": 0.5,
+                                                 "frame_hz": 2.0}})
+    folder = ensure_memory(cfg)
+    mem = load_memory(folder, load_images=False)
+    assert len(mem) >= 3 and mem.meta["teach"]["route"] == "first_leg"
+    stamp = (folder / MANIFEST).stat().st_mtime_ns
+    assert ensure_memory(cfg) == folder and (folder / MANIFEST).stat().st_mtime_ns == stamp  # reused
+    other = MemoryConfig.model_validate({"path": str(folder), "teach": {"world": "corridor", "route": "middle_s"}})
+    import json
+
+    man = json.loads((folder / MANIFEST).read_text())
+    del man["meta"]["teach"]  # as if built by hand from images
+    (folder / MANIFEST).write_text(json.dumps(man))
+    with pytest.raises(VmrtError, match="not taught from memory.teach"):
+        ensure_memory(other)

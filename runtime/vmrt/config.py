@@ -20,7 +20,14 @@ recording:
   enabled: false
   path: recordings/{namespace}-{time}.mcap
   topics: ["**"]
+memory:                       # the session's visual memory (nodes refer to ${memory.path})
+  path: ~/.cache/vmrt/memories/corridor-one_turn
+  teach: {world: corridor, route: one_turn}   # `vmrt up` builds it there first if missing
 ```
+
+Interpolation: a string ``${a.b}`` anywhere in a node's ``params`` is replaced by the value
+at that key path of the merged config (the whole value when the string is only the
+reference, for example ``memory: ${memory.path}``); an unknown path is an error.
 
 Merging (``extends``): mappings merge key by key, the including file winning; ``nodes``
 merge by ``name`` (a node of the same name updates the base's node; ``enabled: false``
@@ -105,6 +112,29 @@ class RecordingConfig(RecordingSettings):
     enabled: bool = False
 
 
+class TeachSpec(_Strict):
+    """A memory taught in the simulator: what ``vmrt memory build --world W --route R`` does.
+    Unset values are the builder's defaults (vmrt_sim.teach.teach_route, vmrt.memory.BuildParams)."""
+
+    world: str = Field(..., min_length=1)
+    route: str = Field(..., min_length=1, description="route name(s) of the world, comma separated for branches")
+    seed: int = 0
+    speed: float | None = Field(None, gt=0, le=2, description="m/s of the teach drive")
+    frame_hz: float | None = Field(None, gt=0, le=60, description="teach frames per simulated second")
+    method: str | None = Field(None, description="feature method of the key images")
+    keyframe_fraction: float | None = Field(None, gt=0, lt=1, description="new key image under this matched fraction")
+
+
+class MemoryConfig(_Strict):
+    """The session's visual memory: where it is and, optionally, how to teach it if it is not there."""
+
+    path: str | None = Field(None, description="memory folder (~ expands); nodes refer to it as ${memory.path}")
+    teach: TeachSpec | None = Field(None, description="build the memory there first when missing (vmrt up)")
+
+    def folder(self) -> Path | None:
+        return None if self.path is None else Path(self.path).expanduser()
+
+
 class ViewConfig(_Strict):
     enabled: bool = False
     port: int = Field(8765, gt=0, lt=65536)
@@ -118,6 +148,7 @@ class Config(_Strict):
     nodes: list[NodeConfig] = Field(default_factory=list)
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
     view: ViewConfig = Field(default_factory=ViewConfig)
+    memory: MemoryConfig = Field(default_factory=MemoryConfig)
     grace_s: float = Field(3.0, ge=0, description="seconds between SIGTERM and SIGKILL at shutdown")
 
     #: where the config was loaded from (not a YAML key)
@@ -330,7 +361,43 @@ def _read_tree(path: str | Path, overrides: list[str] | None) -> dict[str, Any]:
         raise ConfigError(str(e).replace(str(Path(path).resolve()), str(path))) from None
     data = apply_overrides(data, overrides or [])
     data.pop("extends", None)
+    _interpolate(data, str(path))
     return data
+
+
+_REF = re.compile(r"\$\{([^}]*)\}")
+
+
+def _lookup(data: dict[str, Any], ref: str) -> Any:
+    cur: Any = data
+    for part in ref.split("."):
+        if not isinstance(cur, dict) or part not in cur:
+            raise KeyError(ref)
+        cur = cur[part]
+    return cur
+
+
+def _interpolate(data: dict[str, Any], source: str) -> None:
+    """Replace ``${key.path}`` in the nodes' params by values of the merged config (in place)."""
+
+    def resolve(v: Any, where: str) -> Any:
+        if isinstance(v, dict):
+            return {k: resolve(x, f"{where}.{k}") for k, x in v.items()}
+        if isinstance(v, list):
+            return [resolve(x, f"{where}[{i}]") for i, x in enumerate(v)]
+        if not isinstance(v, str) or "${" not in v:
+            return v
+        try:
+            whole = _REF.fullmatch(v)
+            if whole:
+                return _lookup(data, whole.group(1).strip())
+            return _REF.sub(lambda mt: str(_lookup(data, mt.group(1).strip())), v)
+        except KeyError as e:
+            raise ConfigError(f"{source}: {where}: ${{{e.args[0]}}}: no such key in the config") from None
+
+    for i, n in enumerate(data.get("nodes") or []):
+        if isinstance(n, dict) and isinstance(n.get("params"), dict):
+            n["params"] = resolve(n["params"], f"nodes.{n.get('name', f'[{i}]')}.params")
 
 
 def load_config(path: str | Path, overrides: list[str] | None = None) -> Config:

@@ -20,7 +20,7 @@ import json
 import math
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import cv2
 import numpy as np
@@ -150,11 +150,12 @@ class PurePursuit:
 def teach_route(world: World | str, route: Route | RouteGraph, speed: float = 0.15, frame_hz: float = 5.0,
                 sway: bool = True, seed: int = 0, width: int = 640, height: int = 480,
                 control_dt: float = 0.02, lookahead: float = 0.3, max_time: float | None = None,
-                sim: Simulation | None = None) -> TeachRun:
+                sim: Simulation | None = None, progress: Callable[[float], None] | None = None) -> TeachRun:
     """Drive ``route`` (or every branch of a graph) in kinematic mode, recording frames.
 
     Frames every 1/``frame_hz`` s of simulated time; ``stamp`` runs on across branches.
     ``max_time`` (s per branch) defaults to 3 x the branch length / speed + 20 s.
+    ``progress(fraction)`` is called with the share of the route's length driven so far.
     """
     if speed <= 0 or frame_hz <= 0:
         raise VmrtError(f"teach_route: speed and frame_hz must be > 0 (got {speed}, {frame_hz})")
@@ -174,6 +175,8 @@ def teach_route(world: World | str, route: Route | RouteGraph, speed: float = 0.
     K = sim.camera_intrinsics()
     offset = 0.0
     period = 1.0 / frame_hz
+    total = sum(r.length for r in branches.values()) or 1.0
+    driven = 0.0
     try:
         for bname, r in branches.items():
             P = r.poses(0.01)
@@ -187,6 +190,8 @@ def teach_route(world: World | str, route: Route | RouteGraph, speed: float = 0.
                     run.frames.append(TeachFrame(offset + sim.time, img, K.copy(), sim.T_world_camera(), bname,
                                                  sim.T_world_torso()))
                     next_frame += period
+                    if progress is not None:
+                        progress(min(1.0, (driven + ctl.s[ctl.idx] / max(ctl.s[-1], 1e-9) * r.length) / total))
                 if ctl.done or sim.time > limit:
                     break
                 sim.set_base_velocity(*ctl.command(*sim.base_pose()))
@@ -194,6 +199,7 @@ def teach_route(world: World | str, route: Route | RouteGraph, speed: float = 0.
             if not ctl.done:
                 raise VmrtError(f"teach_route: branch {bname!r} not finished after {limit:.0f} s")
             offset += sim.time + period
+            driven += r.length
     finally:
         if own:
             sim.close()

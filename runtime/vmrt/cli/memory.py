@@ -24,6 +24,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
+from vmrt.config import MemoryConfig, TeachSpec
 from vmrt.errors import VmrtError
 
 memory_app = typer.Typer(help="Build, inspect and draw visual memories.", no_args_is_help=True)
@@ -37,21 +38,85 @@ def _parse_K(text: str) -> np.ndarray:
     return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
 
 
-def _sim_frames(world: str, route: str, seed: int, speed: float, frame_hz: float) -> list:
-    """Teach frames from the simulator; ``route`` is one route name or several, comma
+def _sim_frames(spec: TeachSpec, progress=None) -> list:
+    """Teach frames from the simulator; ``spec.route`` is one route name or several, comma
     separated (one branch each, taught as a RouteGraph)."""
     from vmrt_sim.routes import RouteGraph
     from vmrt_sim.teach import teach_route
     from vmrt_sim.worlds import build_world
 
-    w = build_world(world, seed=seed)
+    w = build_world(spec.world, seed=spec.seed)
     routes = w.routes
-    names = [r.strip() for r in route.split(",") if r.strip()]
+    names = [r.strip() for r in spec.route.split(",") if r.strip()]
     for r in names:
         if r not in routes:
-            raise VmrtError(f"--route: world {world!r} has no route {r!r} (routes: {', '.join(routes)})")
-    target = routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=route)
-    return teach_route(w, target, speed=speed, frame_hz=frame_hz, seed=seed).frames
+            raise VmrtError(f"route: world {spec.world!r} has no route {r!r} (routes: {', '.join(routes)})")
+    target = routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=spec.route)
+    drive = {k: v for k, v in (("speed", spec.speed), ("frame_hz", spec.frame_hz)) if v is not None}
+    return teach_route(w, target, seed=spec.seed, progress=progress, **drive).frames
+
+
+def _build_params(**given):
+    """BuildParams with the given values; the ones left None keep BuildParams' defaults."""
+    from vmrt.memory.build import BuildParams
+
+    return BuildParams(**{k: v for k, v in given.items() if v is not None})
+
+
+def teach_memory(folder: Path, spec: TeachSpec, *, keep_images: bool = True, retrieval: bool = True,
+                 junction_min_matches: int | None = None, console=None):
+    """Teach ``spec``'s route in the simulator and save the memory built from it in ``folder``,
+    with a progress bar (the drive, then the features). The manifest keeps ``spec`` (its
+    ``meta.teach``), which is how :func:`ensure_memory` recognizes it later."""
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
+
+    from vmrt.memory.build import build_memory
+    from vmrt.memory.retrieval import BowIndex
+    from vmrt.memory.storage import save_memory
+
+    with Progress(TextColumn("[vmrt] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+                  TimeElapsedColumn(), console=console, transient=False) as bar:
+        drive = bar.add_task(f"teaching {spec.world}/{spec.route} in the simulator", total=1.0)
+        frames = _sim_frames(spec, progress=lambda f: bar.update(drive, completed=f))
+        bar.update(drive, completed=1.0)
+        feats = bar.add_task(f"building the memory from {len(frames)} frames", total=len(frames))
+        params = _build_params(feature_method=spec.method, keyframe_fraction=spec.keyframe_fraction,
+                               junction_min_matches=junction_min_matches, keep_images=keep_images)
+        mem = build_memory(frames, params, progress=lambda d, _n: bar.update(feats, completed=d),
+                           meta={"source": f"simulator world {spec.world} seed {spec.seed} route {spec.route}",
+                                 "teach": spec.model_dump()})
+        idx = BowIndex.build(mem) if retrieval else None
+    save_memory(mem, folder, retrieval=idx)
+    return mem
+
+
+def ensure_memory(cfg: MemoryConfig, console=None) -> Path | None:
+    """The session's memory folder, taught first when the config says how and it is not
+    there yet (a cache: a second start reuses it). A folder holding another memory than
+    the one described is an error, never overwritten, unless vmrt taught it (a stale cache)."""
+    from vmrt.memory.storage import MANIFEST, load_manifest
+
+    folder = cfg.folder()
+    if folder is None or cfg.teach is None:
+        return folder
+    want = cfg.teach.model_dump()
+    if (folder / MANIFEST).is_file():
+        have = (load_manifest(folder).get("meta") or {}).get("teach")
+        if have == want:
+            if console is not None:
+                console.print(f"[vmrt] visual memory {folder}: taught before, reused", markup=False)
+            return folder
+        if not isinstance(have, dict):
+            raise VmrtError(f"memory.path: {folder} holds a memory that was not taught from memory.teach "
+                            f"({want}); remove it, or point memory.path elsewhere")
+    elif folder.exists() and any(folder.iterdir()):
+        raise VmrtError(f"memory.path: {folder} exists and is not a visual memory; remove it or point "
+                        "memory.path elsewhere")
+    mem = teach_memory(folder, cfg.teach, console=console)
+    if console is not None:
+        console.print(f"[vmrt] visual memory {folder}: {len(mem)} key images (taught now; reused next time)",
+                      markup=False)
+    return folder
 
 
 @memory_app.command("build")
@@ -68,16 +133,16 @@ def build_command(
     route: str | None = typer.Option(None, help="teach in the simulator: route name(s) of the world, "
                                                    "comma separated for several branches"),
     seed: int = typer.Option(0, help="simulator seed"),
-    speed: float = typer.Option(0.15, help="simulator teach speed (m/s)"),
-    frame_hz: float = typer.Option(5.0, help="simulator teach frame rate (Hz)"),
-    method: str = typer.Option("gftt_orb", help="feature method"),
-    keyframe_fraction: float = typer.Option(0.45, help="new key image under this matched fraction"),
-    junction_min_matches: int = typer.Option(25, help="matches for a junction edge"),
+    speed: float | None = typer.Option(None, help="simulator teach speed (m/s; default: the teach driver's)"),
+    frame_hz: float | None = typer.Option(None, help="simulator teach frame rate (Hz; default: the driver's)"),
+    method: str | None = typer.Option(None, help="feature method (default: BuildParams')"),
+    keyframe_fraction: float | None = typer.Option(None, help="new key image under this matched fraction"),
+    junction_min_matches: int | None = typer.Option(None, help="matches for a junction edge"),
     keep_images: bool = typer.Option(True, help="store the key images"),
     retrieval: bool = typer.Option(True, help="build and store the retrieval index"),
 ) -> None:
     """Build a visual memory from a teach run and save it."""
-    from vmrt.memory.build import BuildParams, build_memory, frames_from_folder
+    from vmrt.memory.build import build_memory, frames_from_folder
     from vmrt.memory.retrieval import BowIndex
     from vmrt.memory.storage import save_memory
     from vmrt.recording.frames import frames_from_recording
@@ -99,13 +164,21 @@ def build_command(
     else:
         if route is None:
             raise VmrtError("memory build --world: --route is required")
-        frames = _sim_frames(world, route, seed, speed, frame_hz)
-        meta = {"source": f"simulator world {world} seed {seed} route {route}"}
-    params = BuildParams(feature_method=method, keyframe_fraction=keyframe_fraction,
-                         junction_min_matches=junction_min_matches, keep_images=keep_images)
+        spec = TeachSpec(world=world, route=route, seed=seed, speed=speed, frame_hz=frame_hz, method=method,
+                         keyframe_fraction=keyframe_fraction)
+        mem = teach_memory(out, spec, keep_images=keep_images, retrieval=retrieval,
+                           junction_min_matches=junction_min_matches)
+        _report(out, mem)
+        return
+    params = _build_params(feature_method=method, keyframe_fraction=keyframe_fraction,
+                           junction_min_matches=junction_min_matches, keep_images=keep_images)
     mem = build_memory(frames, params, meta=meta, log=typer.echo)
     idx = BowIndex.build(mem) if retrieval else None
     save_memory(mem, out, retrieval=idx)
+    _report(out, mem)
+
+
+def _report(out: Path, mem) -> None:
     s = mem.summary()
     typer.echo(f"{out}: {s['key_images']} key images, {s['edges']} edges "
                f"({s['junction_edges']} junction), branches {s['branches']}")

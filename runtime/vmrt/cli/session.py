@@ -32,6 +32,10 @@ def up(
     if view:
         overrides += ["view.enabled=true"]
     cfg, reg = load_checked(config, overrides)
+    if any(n.params.get("memory") == cfg.memory.path for n in cfg.enabled_nodes(host)):
+        from vmrt.cli.memory import ensure_memory
+
+        ensure_memory(cfg.memory, console=out)  # taught first if the config says how and it is missing
     if host is not None and not any(n.host == host for n in cfg.enabled_nodes()):
         hosts = sorted({n.host for n in cfg.enabled_nodes() if n.host})
         raise VmrtError(f"{config}: --host {host}: no node is assigned to that host (hosts: {', '.join(hosts) or 'none'})")

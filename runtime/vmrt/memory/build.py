@@ -115,8 +115,10 @@ def select_key_frames(feats: Sequence[Any], *, keyframe_fraction: float, min_mat
 
 def build_memory(frames: Sequence[Any], params: BuildParams | None = None, *,
                  extractor: Any | None = None, meta: dict[str, Any] | None = None,
-                 log: Callable[[str], None] | None = None) -> VisualMemory:
-    """A visual memory from teach frames (see the module docstring)."""
+                 log: Callable[[str], None] | None = None,
+                 progress: Callable[[int, int], None] | None = None) -> VisualMemory:
+    """A visual memory from teach frames (see the module docstring); ``progress(done,
+    total)`` is called as the frames' features are extracted (the bulk of the time)."""
     from vmrt.vision.features import make_extractor
 
     params = params or BuildParams()
@@ -134,9 +136,18 @@ def build_memory(frames: Sequence[Any], params: BuildParams | None = None, *,
     def count(fa: Any, fb: Any) -> int:
         return safe_match(fa, fb).count
 
+    done = 0
+
+    def features_of(f: Any) -> Any:
+        nonlocal done
+        out = f.features if getattr(f, "features", None) is not None else extractor.extract(np.asarray(f.image))
+        done += 1
+        if progress is not None:
+            progress(done, len(frames))
+        return out
+
     for branch, fr in groups.items():
-        feats = [f.features if getattr(f, "features", None) is not None
-                 else extractor.extract(np.asarray(f.image)) for f in fr]
+        feats = [features_of(f) for f in fr]
         idx = select_key_frames(feats, keyframe_fraction=params.keyframe_fraction,
                                 min_matches=params.min_matches, match=count)
         prev: int | None = None

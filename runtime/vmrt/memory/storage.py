@@ -101,7 +101,7 @@ def save_memory(memory: VisualMemory, folder: str | Path, *, retrieval: Any | No
 
     ``retrieval``: an optional retrieval index with ``to_arrays() -> dict`` to store with it.
     """
-    folder = Path(folder)
+    folder = Path(folder).expanduser()
     if folder.exists() and not folder.is_dir():
         raise VmrtError(f"{folder}: exists and is not a folder")
     folder.mkdir(parents=True, exist_ok=True)
@@ -184,7 +184,7 @@ def _manifest(folder: Path) -> dict[str, Any]:
 
 def load_manifest(folder: str | Path) -> dict[str, Any]:
     """The checked ``memory.json`` of a memory folder (no arrays loaded)."""
-    return _manifest(Path(folder))
+    return _manifest(Path(folder).expanduser())
 
 
 def _load_npz(folder: Path, name: str, sha: str | None) -> dict[str, np.ndarray]:
@@ -202,7 +202,7 @@ def _load_npz(folder: Path, name: str, sha: str | None) -> dict[str, np.ndarray]
 
 def load_memory(folder: str | Path, *, load_images: bool = True) -> VisualMemory:
     """Read a memory folder written by :func:`save_memory` (VmrtError on any problem)."""
-    folder = Path(folder)
+    folder = Path(folder).expanduser()
     man = _manifest(folder)
     path = folder / MANIFEST
     files = man.get("files", {})
@@ -254,7 +254,7 @@ def load_memory(folder: str | Path, *, load_images: bool = True) -> VisualMemory
 
 def load_retrieval_arrays(folder: str | Path) -> dict[str, np.ndarray] | None:
     """The stored retrieval index arrays of a memory folder, or None if none was saved."""
-    folder = Path(folder)
+    folder = Path(folder).expanduser()
     man = _manifest(folder)
     sha = man.get("files", {}).get(RETRIEVAL_FILE)
     if sha is None:
@@ -276,7 +276,7 @@ def load_retrieval_index(folder: str | Path, memory: VisualMemory):
 
 def memory_bytes(folder: str | Path) -> int:
     """Total size on disk of a memory folder (bytes)."""
-    return sum(p.stat().st_size for p in Path(folder).rglob("*") if p.is_file())
+    return sum(p.stat().st_size for p in Path(folder).expanduser().rglob("*") if p.is_file())
 
 
 __all__ = [
