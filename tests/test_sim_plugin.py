@@ -113,3 +113,36 @@ def test_sim_command_runs_the_node_through_the_launcher():
     bad = subprocess.run([sys.executable, "-m", "vmrt_sim", "run", "--mode", "flying"], capture_output=True,
                          text=True, timeout=60)
     assert bad.returncode == 2 and "nodes.sim.params.mode" in bad.stderr and "Traceback" not in bad.stderr
+
+
+def test_camera_lockstep_waits_for_the_vision_loop_then_runs_free_when_it_is_gone():
+    """A slow vision loop acknowledging each image (ServoState.image_stamp): the camera
+    renders the next image only after the previous one was handled; when the loop stops
+    answering, the camera goes on after the timeout instead of freezing the session."""
+    import threading
+
+    node = MockNode(spec, params={"realtime_factor": 0, "world": "open_room", "camera_hz": 10, "duration": 3.0,
+                                  "camera_lockstep": True, "camera_lockstep_timeout": 0.3})
+    stop = threading.Event()
+    handled = []
+
+    def vision():
+        while not stop.is_set():
+            imgs = node.sent.get("image", [])
+            if imgs and (not handled or imgs[-1].stamp > handled[-1]) and len(handled) < 12:
+                time.sleep(0.05)  # 50 ms of work per image, far slower than the free-running sim
+                handled.append(imgs[-1].stamp)
+                node.feed("camera_ack", m.ServoState(image_stamp=imgs[-1].stamp))
+            stop.wait(0.001)
+
+    th = threading.Thread(target=vision, daemon=True)
+    th.start()
+    node.start()
+    node._thread.join(120)
+    stop.set()
+    th.join(5)
+    assert node.error is None
+    stamps = [i.stamp for i in node.sent["image"]]
+    assert len(stamps) >= 30 and stamps[-1] > 2.9  # 3 s at 10 Hz: it went on after the loop stopped at 12
+    # while the loop answered, every image was handled before the next one was rendered
+    assert handled[:11] == stamps[:11]

@@ -5,7 +5,8 @@ Publishes (key suffixes under ``vmrt/<ns>/``): ``clock`` (session clock, simulat
 ``ground_truth/camera_pose`` and ``ground_truth/torso_pose`` (our Optitrack) at
 ``state_hz``, ``sim/events`` (``started``, ``fall``, ``reset``, ``collision``).
 Subscribes to ``joint_targets`` (dynamic mode: position servo targets; kinematic mode:
-head/arm positions) and ``cmd/base_velocity`` (kinematic mode: holonomic base motion).
+head/arm positions), ``cmd/base_velocity`` (kinematic mode: holonomic base motion) and,
+with ``camera_lockstep``, ``servo/state`` (the image the vision loop has handled).
 Serves ``sim/reset`` (m.ResetRequest -> m.Reply): the robot standing at (x, y, yaw).
 
 The loop lives in :mod:`vmrt_sim.runner`; this module only wires it to the node.
@@ -26,6 +27,8 @@ from vmrt_sim.params import SimParams
                                doc="position servo targets (rad)"),
         "base_velocity": Input("cmd/base_velocity", m.VelocityCommand, queue=1, required=False,
                                doc="kinematic mode: body-frame base velocity"),
+        "camera_ack": Input("servo/state", m.ServoState, queue=1, required=False,
+                            doc="camera_lockstep: which image the vision loop has handled"),
     },
     outputs={
         "image": Output("camera/top/image", m.Image, doc="top camera, RGB, with intrinsics"),
@@ -43,7 +46,8 @@ def run(node, params: SimParams) -> None:
 
     runner = SimRunner(params, publish=node.send, log=node.log,
                        clock=lambda t: node.publish_clock(t, runner.realtime_factor()))
-    handlers = {"joint_targets": runner.on_joint_targets, "base_velocity": runner.on_base_velocity}
+    handlers = {"joint_targets": runner.on_joint_targets, "base_velocity": runner.on_base_velocity,
+                "camera_ack": runner.on_camera_ack}
 
     def poll() -> bool:
         for ev in node.poll():

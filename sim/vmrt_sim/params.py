@@ -32,6 +32,11 @@ class SimParams(BaseModel):
     lockstep_timeout: float = Field(1.0, gt=0.0, description="wall s to wait for targets in lockstep")
     lockstep_period: float | None = Field(None, gt=0.0, description="the controller's period (s); "
                                           "default control_period")
+    camera_lockstep: bool = Field(False, description="before each new image, wait until the previous one was "
+                                  "handled (a vmrt.ServoState with its image_stamp on camera_ack): the vision loop "
+                                  "in step with the camera, whatever the machine's speed")
+    camera_lockstep_timeout: float = Field(2.0, gt=0.0, le=600.0, description="wall s to wait for camera_ack, "
+                                           "then the camera goes on (and says so)")
 
     @field_validator("start", mode="before")
     @classmethod

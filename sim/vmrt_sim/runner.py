@@ -52,6 +52,9 @@ class SimRunner:
         self.frames = 0
         self._targets_stamp: float | None = None  # stamp of the latest joint targets
         self._lockstep_warned = False
+        self._image_stamp: float | None = None  # stamp of the latest image published
+        self._ack_stamp: float | None = None  # latest image the vision loop says it handled
+        self._ack_lost: float | None = None  # the ack stamp when acknowledgements stopped (a timeout)
         self.viewer = None
         if params.viewer:
             self._open_viewer()
@@ -71,6 +74,11 @@ class SimRunner:
     def on_base_velocity(self, msg: m.VelocityCommand) -> None:
         self.sim.set_base_velocity(msg.vx, msg.vy, msg.wz)
         self._last_cmd_time = self.sim.time
+
+    def on_camera_ack(self, msg: m.ServoState) -> None:
+        s = float(msg.image_stamp)
+        if math.isfinite(s) and (self._ack_stamp is None or s > self._ack_stamp):
+            self._ack_stamp = s
 
     def on_reset(self, req: m.ResetRequest) -> m.Reply:
         if not all(math.isfinite(v) for v in (req.x, req.y, req.yaw)):
@@ -118,6 +126,7 @@ class SimRunner:
             self._next_image += 1.0 / p.camera_hz
             img = sim.render_camera()
             self.publish("image", m.Image.from_array(img, self.K, frame_id="camera_top", stamp=t))
+            self._image_stamp = t
             self.frames += 1
         fallen = sim.fallen()
         if fallen and not self._was_fallen:
@@ -175,7 +184,7 @@ class SimRunner:
                 break
             if self.p.duration and self.now >= self.p.duration - 1e-9:
                 break
-            if not self._wait_lockstep(poll):
+            if not self._wait_lockstep(poll) or not self._wait_camera(poll):
                 break
             self.tick()
             self.pace()
@@ -205,6 +214,35 @@ class SimRunner:
                                      due, p.lockstep_timeout)
                     self._lockstep_warned = True
                 break
+            time.sleep(0.0002)
+        return True
+
+    def _wait_camera(self, poll: Callable[[], bool] | None) -> bool:
+        """Camera lockstep: before the tick that renders the next image, wait until the
+        previous image was handled (``camera_ack`` stamped with it), at most
+        ``camera_lockstep_timeout`` wall s. It waits only while acknowledgements flow: not
+        before the first one (a session starts), and after a timeout not until a newer one
+        arrives (a restarted vision node resumes the lockstep). False if ``poll`` asked to stop."""
+        p = self.p
+        if not (p.camera_lockstep and poll is not None and p.camera_hz > 0 and self._image_stamp is not None
+                and self._ack_stamp is not None):
+            return True
+        if self.sim.time + p.control_period + 1e-9 < self._next_image:
+            return True  # this tick renders no image
+        if self._ack_lost is not None:
+            if self._ack_stamp <= self._ack_lost:
+                return True  # the vision loop is gone: the camera runs free
+            self._ack_lost = None
+            self.log.info("camera lockstep: acknowledgements again (image t=%.2f)", self._ack_stamp)
+        deadline = time.perf_counter() + p.camera_lockstep_timeout
+        while self._ack_stamp < self._image_stamp - 1e-9:
+            if not poll():
+                return False
+            if time.perf_counter() > deadline:
+                self.log.warning("camera lockstep: image t=%.2f not handled within %.1f s; the camera runs free "
+                                 "until the vision loop answers again", self._image_stamp, p.camera_lockstep_timeout)
+                self._ack_lost = self._ack_stamp
+                return True
             time.sleep(0.0002)
         return True
 
