@@ -396,3 +396,25 @@ def test_node_waiting_for_sim_time_stops_on_sigterm():
     assert not any("ignored SIGTERM" in ln for ln in lines), "\n".join(lines)
     assert took < 4.0  # grace_s is 5: it stopped on SIGTERM itself
     assert all(_gone(p) for p in _node_pids(lines).values())
+
+
+@pytest.mark.parametrize("ender, code", [
+    ({"name": "script", "plugin": "velocity_script", "restart": "never", "ends_session": True,
+      "params": {"steps": [{"duration": 0.5, "vx": 0.1}], "start_delay_s": 0.0, "hold_zero_s": 0.0}}, 0),
+    ({"name": "boom", "plugin": "crasher", "restart": "never", "ends_session": True, "params": {"after_s": 0.5}}, 1),
+])
+def test_a_node_that_ends_the_session_gives_its_exit_status(tmp_path, ender, code):
+    """ends_session (a mission): when that node is done, every other node is stopped and
+    `vmrt up` exits with its status, without waiting for --duration."""
+    import yaml
+
+    cfg = tmp_path / "ends.yaml"
+    cfg.write_text(yaml.safe_dump({"namespace": f"ends{code}", "nodes": [
+        {"name": "ticker", "plugin": "ticker", "params": {"rate_hz": 20}}, ender]}))
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "vmrt", "up", str(cfg), "--no-table", "--duration", "60"],
+                       capture_output=True, text=True, timeout=90)
+    assert r.returncode == code, r.stdout + r.stderr
+    assert time.monotonic() - t0 < 30
+    assert f"{ender['name']} ended the session (exit code {code})" in r.stdout
+    assert "ticker: running" in r.stdout

@@ -74,6 +74,9 @@ class NodeConfig(_Strict):
     restart: RestartPolicy = Field(default_factory=RestartPolicy)
     remap: dict[str, str] = Field(default_factory=dict)
     enabled: bool = True
+    #: when this node's process ends for good (not restarted), the session ends with its exit
+    #: status (a mission: 0 arrived, 1 failed); ROS launch's ``required``
+    ends_session: bool = False
 
     @field_validator("restart", mode="before")
     @classmethod

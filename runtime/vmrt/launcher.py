@@ -31,9 +31,10 @@ from vmrt import bus
 from vmrt.bus import ZenohSettings
 from vmrt.config import Config, NodeConfig, sim_time_enabled
 from vmrt.errors import DecodeError
-from vmrt.messages import NodeStatus
+from vmrt.messages import MissionState, NodeStatus
 from vmrt.process import ENV, LaunchRecord
 
+MISSION_STATE = "mission/state"  # shown under the status table when a node publishes it
 EARLY_TIMEOUT_S = 10.0  # how long to wait for an early node (recorder) to join the bus
 EARLY_SETTLE_S = 0.3
 
@@ -88,6 +89,8 @@ class Launcher:
         self.endpoints: list[str] = []
         self._handles: list = []
         self.sim_clock: tuple[float, float] | None = None  # (simulated time, real-time factor)
+        self.ended_by: NodeProc | None = None  # the ends_session node whose exit ended the session
+        self.mission: MissionState | None = None  # the latest mission state, for the table
 
     # -- Zenoh --------------------------------------------------------------------------
     def _launcher_settings(self) -> ZenohSettings:
@@ -113,6 +116,9 @@ class Launcher:
         self._handles.append(self.session.declare_subscriber(bus.key(ns, f"{bus.STATUS}/*"), self._on_status))
         if self.sim_time:
             self._handles.append(self.session.declare_subscriber(bus.key(ns, "clock"), self._on_clock))
+        if any(self._spec(n) is not None and MissionState in (o.type for o in self._spec(n).outputs.values())
+               for n in self.nodes.values()):
+            self._handles.append(self.session.declare_subscriber(bus.key(ns, MISSION_STATE), self._on_mission))
         bus.write_session_file(ns, self.endpoints, os.getpid())
 
     def _on_liveliness(self, sample) -> None:
@@ -135,6 +141,14 @@ class Launcher:
         except DecodeError:
             return
         self.sim_clock = (c.stamp, getattr(c, "realtime_factor", 0.0))
+
+    def _on_mission(self, sample) -> None:
+        try:
+            st = bus.decode_sample(sample)
+        except DecodeError:
+            return
+        if isinstance(st, MissionState):
+            self.mission = st
 
     def _on_status(self, sample) -> None:
         try:
@@ -225,6 +239,8 @@ class Launcher:
                 else:
                     self.say(f"{n.cfg.name} ended, {how}", style="yellow" if code else "dim")
                     self._set_state(n, "exited" if code == 0 else "failed")
+                if n.cfg.ends_session and n.state in ("exited", "failed"):
+                    self.ended_by = n
             elif n.state == "backoff" and now >= n.next_start:
                 n.restarts += 1
                 self._spawn(n)
@@ -237,7 +253,15 @@ class Launcher:
         title = f"vmrt session {self.cfg.namespace}" + (f" (host {self.host})" if self.host else "")
         if self.sim_clock is not None:
             title += f" · sim time {self.sim_clock[0]:.1f} s · x{self.sim_clock[1]:.2f} real time"
-        t = Table(title=title, expand=False)
+        caption = None
+        if (ms := self.mission) is not None:
+            caption = f"mission: {ms.stage}" + (f" -> {ms.target}" if ms.target else "")
+            if ms.path:
+                caption += (f" · key image {ms.path_index + 1} of {len(ms.path)} · {ms.distance_left_images} left"
+                            f" (cost {ms.distance_left_cost:.2f})")
+            if ms.outcome:
+                caption += f" · {ms.outcome}" + (f": {ms.text}" if ms.text else "")
+        t = Table(title=title, caption=caption, expand=False)
         numbers = ("pid", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs")
         for col in ("node", "plugin", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs"):
             t.add_column(col, justify="right" if col in numbers else "left")
@@ -293,6 +317,9 @@ class Launcher:
                 local = [n for n in self.nodes.values() if not n.state.startswith("remote")]
                 if local and all(n.state in ("exited", "failed", "stopped") for n in local):
                     self.say("every node has ended")
+                    break
+                if self.ended_by is not None:
+                    self.say(f"{self.ended_by.cfg.name} ended the session (exit code {self.ended_by.exit_code})")
                     break
                 if t_end is not None and time.monotonic() >= t_end:
                     break
@@ -352,9 +379,11 @@ class Launcher:
             self.shutdown()
             for s, h in old.items():
                 signal.signal(s, h)
-        failed = [n.cfg.name for n in self.nodes.values() if n.state == "failed"]
+        failed = [n.cfg.name for n in self.nodes.values() if n.state == "failed" and n is not self.ended_by]
         if failed:
             self.say(f"failed: {', '.join(failed)}", style="red")
+        if self.ended_by is not None:  # its exit status is the session's (unless another node failed)
+            return 1 if failed or self.ended_by.exit_code else 0
         return 1 if failed else 0
 
 

@@ -311,6 +311,7 @@ class ServoState(Message):
     path_index: int = 0
     path_length: int = 0
     path: list[int] = field(default_factory=list)
+    goal_id: int = 0  # the FollowRequest's: which goal this path serves
     epsilon_px: float = 0.0  # mean point error, eq. (8)
     h: float = 1.0  # transition function h(t), eq. (7)
     n_points: int = 0  # verified matches with the current key image
