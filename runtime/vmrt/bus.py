@@ -22,6 +22,7 @@ from vmrt.errors import VmrtError
 
 ROOT = "vmrt"
 LIVELINESS = "@node"
+SERVICES = "@service"  # a liveliness token per service a node serves: vmrt/<ns>/@service/<key suffix>
 STATUS = "@status"
 
 
@@ -88,6 +89,12 @@ class RawPublisher:
 def node_alive(session, namespace: str, name: str, timeout: float = 1.0) -> bool:
     """True if node ``name``'s liveliness token is on the bus."""
     replies = session.liveliness().get(key(namespace, f"{LIVELINESS}/{name}"), timeout=timeout)
+    return any(r.ok is not None for r in replies)
+
+
+def service_available(session, namespace: str, suffix: str, timeout: float = 1.0) -> bool:
+    """True if some node serves ``suffix`` (its service liveliness token is on the bus)."""
+    replies = session.liveliness().get(key(namespace, f"{SERVICES}/{suffix.strip('/')}"), timeout=timeout)
     return any(r.ok is not None for r in replies)
 
 

@@ -273,6 +273,10 @@ class Node:
         """True if the node ``name`` of this session has joined the bus."""
         raise NotImplementedError
 
+    def service_available(self, key_suffix: str, timeout: float = 1.0) -> bool:
+        """True if some node of this session serves ``key_suffix``."""
+        raise NotImplementedError
+
 
 class ZenohNode(Node):
     """A node on a Zenoh session: subscribers, publishers, queryables, liveliness, status."""
@@ -428,6 +432,8 @@ class ZenohNode(Node):
             self._deliver_request(port_name, req, reply)
 
         self._handles.append(self.session.declare_queryable(full, on_query))
+        self._handles.append(self.session.liveliness().declare_token(
+            bus.key(self.namespace, f"{bus.SERVICES}/{self.keys[port_name]}")))
 
     def _publish(self, key_suffix: str, msg: Message) -> None:
         header, payload = codec.encode(msg)
@@ -451,6 +457,9 @@ class ZenohNode(Node):
 
     def node_alive(self, name: str, timeout: float = 1.0) -> bool:
         return bus.node_alive(self.session, self.namespace, name, timeout)
+
+    def service_available(self, key_suffix: str, timeout: float = 1.0) -> bool:
+        return bus.service_available(self.session, self.namespace, key_suffix, timeout)
 
     def _status_loop(self) -> None:
         while not self._stopping.wait(self._status_period):

@@ -153,6 +153,9 @@ class MockNode(Node):
     def node_alive(self, name: str, timeout: float = 1.0) -> bool:
         return name in self.alive
 
+    def service_available(self, key_suffix: str, timeout: float = 1.0) -> bool:
+        return key_suffix in self._services
+
 
 class FakeZBytes:
     """What vmrt reads of a ``zenoh.ZBytes``: ``to_bytes()`` and ``len()``."""

@@ -183,6 +183,35 @@ class VisualMemory:
         """Whether key images a and b belong to the same branch (Algorithm 2, line 20)."""
         return self.key(a).branch == self.key(b).branch
 
+    def places(self) -> dict[str, int]:
+        """Named places: ``<branch>:start`` and ``<branch>:end`` of every branch, and the
+        names given at build time (``meta["places"]``: name -> key-image id)."""
+        out: dict[str, int] = {}
+        for b, ids in self.branches().items():
+            out[f"{b}:start"], out[f"{b}:end"] = ids[0], ids[-1]
+        for name, kid in (self.meta.get("places") or {}).items():
+            out[str(name)] = int(kid)
+        return out
+
+    def resolve_place(self, target: str | int) -> int:
+        """The key-image id of ``target``: an id (``12`` or ``"12"``), a named place
+        (:meth:`places`) or ``<branch>:<index>`` (the index-th key image of that branch,
+        negative from the end); VmrtError naming the valid forms otherwise."""
+        text = str(target).strip()
+        if text.lstrip("-").isdigit():
+            kid = int(text)
+            self.key(kid)  # VmrtError naming the ids if absent
+            return kid
+        places = self.places()
+        if text in places:
+            return places[text]
+        branch, sep, index = text.rpartition(":")
+        ids = self.branches().get(branch)
+        if sep and ids is not None and index.lstrip("-").isdigit() and -len(ids) <= int(index) < len(ids):
+            return ids[int(index)]
+        raise VmrtError(f"memory: no key image or place {text!r} (ids 0..{self.next_id() - 1}; places: "
+                        f"{', '.join(sorted(places)) or 'none'}; or <branch>:<index>)")
+
     def junction_nodes(self) -> list[int]:
         """Nodes that carry at least one junction edge (in or out)."""
         out = set()

@@ -32,8 +32,13 @@ def _positions(memory: VisualMemory) -> tuple[dict[int, np.ndarray], dict[int, f
 def plot_memory(memory: VisualMemory, out: str | Path, *, path: Sequence[int] | None = None,
                 localized: int | None = None, target: int | None = None,
                 query_pose: tuple[float, float, float] | None = None, title: str | None = None,
-                label_ids: bool = True) -> Path:
-    """Write a PNG of the memory to ``out`` (see the module docstring); returns the path."""
+                label_ids: bool = True, trajectory: Sequence[Sequence[float]] | None = None,
+                end_pose: tuple[float, float, float] | None = None) -> Path:
+    """Write a PNG of the memory to ``out`` (see the module docstring); returns the path.
+
+    ``trajectory``: (x, y) points of a walked path drawn over the key images (the paper's
+    Fig. 5, magenta); ``query_pose`` is then its start (red) and ``end_pose`` its end (orange).
+    """
     import matplotlib
 
     matplotlib.use("Agg")
@@ -80,11 +85,17 @@ def plot_memory(memory: VisualMemory, out: str | Path, *, path: Sequence[int] | 
     if localized is not None:
         tri(localized, "orange", s=size * 2.5, z=6)
         ax.plot([], [], ls="", marker="^", c="orange", label=f"localized {localized}")
-    if query_pose is not None:
-        x, y, yaw = query_pose
+    if trajectory is not None and len(trajectory):
+        tr = np.asarray(trajectory, float)
+        ax.plot(tr[:, 0], tr[:, 1], c="m", lw=1.5, zorder=4, label="walked path")
+    for pose, colour, label in ((query_pose, "r", "start" if trajectory is not None else "query"),
+                                (end_pose, "orange", "end")):
+        if pose is None:
+            continue
+        x, y, yaw = pose
         m = MarkerStyle(">").rotated(rad=yaw)
-        ax.scatter([x], [y], s=size * 2.5, c="r", marker=m, zorder=7, edgecolors="k")
-        ax.plot([], [], ls="", marker="^", c="r", label="query")
+        ax.scatter([x], [y], s=size * 2.5, c=colour, marker=m, zorder=7, edgecolors="k")
+        ax.plot([], [], ls="", marker="^", c=colour, label=label)
     if label_ids and len(memory) <= 150:
         for n, p in pos.items():
             ax.annotate(str(n), p, fontsize=6, xytext=(3, 3), textcoords="offset points", zorder=8)
