@@ -6,6 +6,11 @@ decomposition of this subtask), scale the translation into metres, compute h(t) 
 the law's camera twist nu_c, the CoM velocity (eq. 3-4, saturated), epsilon (eq. 8) and
 the switching / arrival decision. The iteration's output always comes from the key image
 it was measured against; a switch takes effect at the next step (Algorithm 3, lines 9-12).
+h(t) counts the servo iterations (good frames) of the subtask; it starts at h0, or with
+``h0_match`` (default) at the ratio that continues the last command, never below h0.
+With ``look_ahead`` (off by default: the paper has no such rule) a frame that does not
+see the current key image but sees the next one with ``look_ahead_matches`` matches
+switches to it at once.
 
 Status: ``idle`` (no path) | ``following`` | ``holding`` (a bad frame: the last output
 decays by ``hold_decay`` per frame) | ``arrived`` (zero) | ``lost`` (more than
@@ -176,9 +181,9 @@ class PathFollower:
         self._K: np.ndarray | None = None
         self._status = "idle"
         self._state = FollowerState(law=self.law.name)
-        self._last_nu_c = None
-        self._last_com = None
-        self._bad = 0
+        self._last_nu_c: np.ndarray | None = None  # the last good output, held on bad frames
+        self._last_com: np.ndarray | None = None
+        self._bad = 0  # consecutive bad frames
         self._reset_subtask(0)
 
     # ------------------------------------------------------------------ path
@@ -206,8 +211,8 @@ class PathFollower:
         self._key_source = source
         self.path = path
         self._status = "following"
-        self._last_nu_c: np.ndarray | None = None
-        self._last_com: np.ndarray | None = None
+        self._last_nu_c = None
+        self._last_com = None
         self._bad = 0
         self._reset_subtask(0)
         self._state = FollowerState("following", path[0], 0, len(path), law=self.law.name)

@@ -20,9 +20,11 @@ fallback when fewer than MIN_DEPTHS matches have parallax, as at convergence). A
 source cannot give (no parallax, ray off the plane) takes the median of the others; all
 are clipped to [median / 4, 4 median], so one wild point cannot dominate L. The plane's
 depths are those of ONE virtual plane through three points: on a scene of two walls they
-put the other wall at the wrong depth, which mixes up sideways motion and turning (in the
-synthetic corridor IBVS with plane depths commanded the wrong lateral direction and stalled
-at the second key image; tests/test_servoing_laws.py shows its slow lateral convergence).
+put the other wall at the wrong depth, which mixes up sideways motion and turning. In the
+synthetic corridor, plane depths once commanded the wrong lateral direction and stalled at
+the second key image (key images 0.3 m apart, 10 Hz) and reached the end 4 cm off in 128 s
+in the closed-loop test's setting (triangulated: 1.1 cm, 88 s); with exact features a 15 cm
+sideways offset is traded for a 2 degree turn and leaves very slowly (tests/test_servoing_laws.py).
 """
 
 from __future__ import annotations
