@@ -8,15 +8,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
+from vmrt.transforms import rot_xyz, rot_y
 from vmrt.vision import (
+    constant_plane_poses,
     decompose_homography,
     estimate_homography,
     estimate_with_constant_plane,
     make_extractor,
     relative_pose,
 )
-from vmrt.vision.homography import constant_plane_poses
 from vmrt.vision.synthetic import (
     NAO_K,
     features_of_view,
@@ -24,8 +26,6 @@ from vmrt.vision.synthetic import (
     point_descriptors,
     points_in_view,
     pose_errors_deg,
-    rot_xyz,
-    rot_y,
     two_views,
 )
 
@@ -317,3 +317,4 @@ def test_ground_motion_prior():
         )
         rot, dirn = pose_errors_deg(dec.R_a_b, dec.t_a_b, tv.R_a_b, tv.t_a_b)
         assert rot <= ROT_TOL_DEG and dirn <= DIR_TOL_DEG
+

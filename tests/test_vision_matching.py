@@ -4,9 +4,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
+from vmrt.transforms import rot_y
 from vmrt.vision import make_extractor, match_features
-from vmrt.vision.synthetic import NAO_K, rot_y, textured_image, warp
+from vmrt.vision.synthetic import NAO_K, textured_image, warp
 
 K = NAO_K
 

@@ -33,10 +33,11 @@ import time
 
 import cv2
 import numpy as np
-from vmrt.vision import make_extractor, relative_pose
-from vmrt.vision.homography import decompose_homography, estimate_homography
+
+from vmrt.transforms import rot_xyz
+from vmrt.vision import decompose_homography, estimate_homography, make_extractor, relative_pose
 from vmrt.vision.matching import candidate_matches
-from vmrt.vision.synthetic import NAO_K, pose_errors_deg, rot_xyz, textured_image, warp
+from vmrt.vision.synthetic import NAO_K, pose_errors_deg, textured_image, warp
 
 METHODS = ("gftt_orb", "gftt_sift", "orb")
 ESTIMATORS = ("virtual_plane", "planar")

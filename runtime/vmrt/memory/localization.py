@@ -158,7 +158,7 @@ def compare_features(fa: Any, fb: Any, K: np.ndarray, *, key_id: int = -1, mu: i
     images to measure an edge (n_matches and theta_u_y of eq. 1). ``matches``: the
     already computed ``match_features(fa, fb)``, to skip matching.
     """
-    from vmrt.vision.homography import decompose_homography, estimate_homography
+    from vmrt.vision import decompose_homography, estimate_homography
 
     m = matches if matches is not None else safe_match(fa, fb, ratio=ratio)
     n = int(m.count)
@@ -371,7 +371,7 @@ class Localizer:
 
         ``matches``: verified matches of fq with c1 and c2 already computed (reused: no new
         matching, and the epipolar fits run on verified inliers)."""
-        from vmrt.vision.homography import estimate_with_constant_plane
+        from vmrt.vision import estimate_with_constant_plane
 
         k1, k2 = self.memory.key(c1), self.memory.key(c2)
         pair = None
@@ -424,7 +424,10 @@ class Localizer:
             path_cost=None if target is None else (lambda k: self.path_cost(k, target)),
         )
         t4 = time.perf_counter()
-        ms = lambda a, b: 1000.0 * (b - a)
+
+        def ms(a: float, b: float) -> float:
+            return 1000.0 * (b - a)
+
         return LocalizationResult(
             key_id=dec.key_id, rule=dec.rule, direction_set=dec.direction_set,
             candidates=dec.candidates,

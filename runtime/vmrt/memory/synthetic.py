@@ -17,17 +17,16 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vmrt.transforms import R_BODY_OPTICAL, planar_pose
+
 DEFAULT_K = np.array([[554.0, 0.0, 320.0], [0.0, 554.0, 240.0], [0.0, 0.0, 1.0]])
 
 
 def T_world_camera_at(x: float, y: float, yaw: float, height: float = 0.5) -> np.ndarray:
-    """Optical-frame pose of a camera on a base at (x, y, yaw) (world z up)."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:3, 0] = (s, -c, 0.0)   # x right
-    T[:3, 1] = (0.0, 0.0, -1.0)  # y down
-    T[:3, 2] = (c, s, 0.0)    # z forward
-    T[:3, 3] = (x, y, height)
+    """Optical-frame pose of a camera on a base at (x, y, yaw) (world z up), looking along
+    the base's x axis: ``planar_pose(x, y, yaw, height)`` with the optical axes."""
+    T = planar_pose(x, y, yaw, height)
+    T[:3, :3] = T[:3, :3] @ R_BODY_OPTICAL
     return T
 
 

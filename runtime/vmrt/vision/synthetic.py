@@ -2,7 +2,8 @@
 
 Camera a (current, C) sits at the origin looking along +z (optical frame: x right, y down).
 Camera b (key, C*) is placed by ``R_a_b, t_a_b`` (``X_a = R_a_b X_b + t_a_b``, t_a_b the
-position of b's centre in a), the conventions of :mod:`vmrt.vision.homography`.
+position of b's centre in a), the conventions of :mod:`vmrt.vision.pose`. Rotations:
+``vmrt.transforms`` (``rot_y``, ``rot_xyz``).
 """
 
 from __future__ import annotations
@@ -11,24 +12,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from vmrt.transforms import angle_between
+
 NAO_K = np.array(
     [[544.0, 0.0, 320.0], [0.0, 544.0, 240.0], [0.0, 0.0, 1.0]]
 )  # 640 x 480 top camera
 IMAGE_SIZE = (640, 480)
-
-
-def rot_y(angle: float) -> np.ndarray:
-    """Rotation about the camera y axis (down) by ``angle`` radians."""
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, 0.0, s], [0.0, 1.0, 0.0], [-s, 0.0, c]])
-
-
-def rot_xyz(rx: float, ry: float, rz: float) -> np.ndarray:
-    """R = Rz(rz) Ry(ry) Rx(rx), radians."""
-    cx, sx, cz, sz = np.cos(rx), np.sin(rx), np.cos(rz), np.sin(rz)
-    Rx = np.array([[1.0, 0, 0], [0, cx, -sx], [0, sx, cx]])
-    Rz = np.array([[cz, -sz, 0], [sz, cz, 0], [0, 0, 1.0]])
-    return Rz @ rot_y(ry) @ Rx
 
 
 def project(X: np.ndarray, K: np.ndarray) -> np.ndarray:
@@ -111,8 +100,7 @@ def pose_errors_deg(
     R_est: np.ndarray, t_est: np.ndarray, R_true: np.ndarray, t_true: np.ndarray
 ) -> tuple[float, float]:
     """(rotation error, translation direction error) in degrees."""
-    c = np.clip((np.trace(R_est.T @ R_true) - 1.0) / 2.0, -1.0, 1.0)
-    rot = float(np.degrees(np.arccos(c)))
+    rot = float(np.degrees(angle_between(R_est, R_true)))
     cd = np.clip(t_est @ t_true / (np.linalg.norm(t_est) * np.linalg.norm(t_true)), -1.0, 1.0)
     return rot, float(np.degrees(np.arccos(cd)))
 
