@@ -4,8 +4,8 @@ Frames
 ------
 * camera: the top camera's OPTICAL frame (z forward, x right, y down), the frame of
   vmrt.vision and of nu_c. It is the URDF's camera link (x forward, y left, z up, pitched
-  1.2 deg down on the Nao) rotated by rpy (-pi/2, 0, -pi/2) (nao-model-facts.md); the
-  URDF's ``CameraTop_optical_frame`` is the same frame.
+  1.2 deg down on the Nao) rotated by rpy (-pi/2, 0, -pi/2) (nao-model-facts.md), i.e.
+  ``vmrt.transforms.R_BODY_OPTICAL``; the URDF's ``CameraTop_optical_frame`` is the same frame.
 * torso: the URDF's root link. The camera-to-torso transform depends on HeadYaw and
   HeadPitch and is computed by forward kinematics (pinocchio) at the CURRENT head angles,
   so the paper's constant ^rT_c (head fixed) becomes a per-frame one.
@@ -20,24 +20,18 @@ Eq. (4): x_dot_r = (v_r[0], v_r[1], omega_r[2]) = (vx, vy, wz).
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 import pinocchio as pin
 
 from vmrt.errors import VmrtError
+from vmrt.transforms import R_BODY_OPTICAL, invert_T, skew
 
-OPTICAL_RPY = (-math.pi / 2, 0.0, -math.pi / 2)  # camera link -> optical frame (nao-model-facts.md)
 TORSO_HEIGHT = 0.317  # m, torso origin above the soles in the model's standing posture
 LIMITS = (0.1, 0.05, 0.3)  # |vx| m/s, |vy| m/s, |wz| rad/s for a Nao walking pattern generator
 PLANAR = (0, 1, 5)  # rows of (vx, vy, wz) in a twist (v, omega), eq. (4)
 SELECT = np.eye(6)[list(PLANAR)]  # the 3x6 selection matrix of eq. (4)
-
-
-def skew(p: np.ndarray) -> np.ndarray:
-    """[p]x, so that skew(p) @ w = p x w."""
-    return np.array([[0.0, -p[2], p[1]], [p[2], 0.0, -p[0]], [-p[1], p[0], 0.0]])
 
 
 def twist_transform(T_a_b: np.ndarray) -> np.ndarray:
@@ -82,7 +76,7 @@ class CameraMount:
     base_frame, camera_frame: URDF frames of the torso and of the camera LINK (x forward).
     head_joints: the (yaw, pitch) joint names; ``head_angles`` arguments follow this order.
     torso_height: m from the robot frame's origin (the ground) up to the torso origin.
-    optical_rpy: the camera link -> optical frame rotation.
+    R_link_optical: the optical frame in the camera link's frame (rpy (-pi/2, 0, -pi/2)).
     """
 
     def __init__(
@@ -93,7 +87,7 @@ class CameraMount:
         camera_frame: str = "CameraTop_frame",
         head_joints: tuple[str, str] = ("HeadYaw", "HeadPitch"),
         torso_height: float = TORSO_HEIGHT,
-        optical_rpy: tuple[float, float, float] = OPTICAL_RPY,
+        R_link_optical: np.ndarray = R_BODY_OPTICAL,
     ) -> None:
         path = Path(urdf)
         if not path.is_file():
@@ -117,7 +111,7 @@ class CameraMount:
         self._base = self.model.getFrameId(base_frame)
         self._camera = self.model.getFrameId(camera_frame)
         self.torso_height = float(torso_height)
-        self.R_link_optical = pin.rpy.rpyToMatrix(*optical_rpy)
+        self.R_link_optical = np.array(R_link_optical, dtype=float).reshape(3, 3)
         self.frames = (base_frame, camera_frame)
         self.head_joints = tuple(head_joints)
         self._cache: tuple[tuple[float, float], np.ndarray] | None = None
@@ -132,7 +126,7 @@ class CameraMount:
         pin.framesForwardKinematics(self.model, self._data, q)
         T_torso_link = self._data.oMf[self._base].actInv(self._data.oMf[self._camera])
         T = np.eye(4)
-        T[:3, :3] = T_torso_link.rotation @ self.R_link_optical  # optical = link rotated by optical_rpy
+        T[:3, :3] = T_torso_link.rotation @ self.R_link_optical  # optical = link rotated by rpy (-pi/2, 0, -pi/2)
         T[:3, 3] = T_torso_link.translation + (0.0, 0.0, self.torso_height)  # robot origin under the torso
         self._cache = (key, T)
         return T.copy()
@@ -148,5 +142,5 @@ class CameraMount:
 
     def planar_jacobian(self, head_angles) -> np.ndarray:
         """(6, 3) J with nu_c = J (vx, vy, wz): the camera twist the robot's planar motion gives."""
-        X_c_r = twist_transform(np.linalg.inv(self.T_robot_camera(head_angles)))  # ^cT_r = (^rT_c)^-1
+        X_c_r = twist_transform(invert_T(self.T_robot_camera(head_angles)))  # ^cT_r = (^rT_c)^-1
         return X_c_r[:, list(PLANAR)]

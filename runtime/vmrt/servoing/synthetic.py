@@ -8,10 +8,10 @@ decomposition is the true (R_a_b, t_a_b / d_a, n_a).
 
 from __future__ import annotations
 
-import cv2
 import numpy as np
 
 from vmrt.errors import VmrtError
+from vmrt.transforms import log_so3
 from vmrt.vision import Decomposition, HomographyEstimate, Matches, RelativePose
 
 
@@ -65,7 +65,7 @@ def exact_pose(
         n, d = -n, -d  # the normal points away from C: n_a . X = d_a > 0
     R_b_a, t_b_a = R.T, -R.T @ t
     H_b_a = K @ (R_b_a + np.outer(t_b_a, n) / d) @ np.linalg.inv(K)  # eq. (2), pixels
-    theta_u = cv2.Rodrigues(R)[0].reshape(3)
+    theta_u = log_so3(R)
     idx = idx.astype(np.int64)
     matches = Matches(idx, idx.copy(), pa, pb)  # idx: rows of X_a
     est = HomographyEstimate(np.linalg.inv(H_b_a), np.ones(len(pa), bool), "virtual_plane", tuple(reference))
