@@ -69,3 +69,47 @@ def test_direction_classification():
     assert classify_direction([0.1, 0.0, 0.5]) == 1
     assert classify_direction([0.1, 0.0, -0.5]) == -1
     assert classify_direction([0.001, 0.0, -0.01], coincident_distance=0.05) == 1
+
+
+
+def _two_key_memory():
+    """Key images 0 and 1 of one branch, both behind the current image (1.3 m and 0.3 m),
+    which shares 12 matches with each."""
+    import numpy as np
+
+    from vmrt.memory.graph import EdgeMeasurement, KeyImage, VisualMemory
+    from vmrt.vision.synthetic import NAO_K, twelve_point_triplet
+
+    f_cur, f_key0, f_key1, _ = twelve_point_triplet(np.random.default_rng(0), s=1.3)
+    mem = VisualMemory("gftt_orb")
+    mem.add_key_image(KeyImage(0, "a", 0, f_key0, NAO_K))
+    mem.add_key_image(KeyImage(1, "a", 1, f_key1, NAO_K))
+    mem.add_edge(0, 1, EdgeMeasurement(n_matches=12, theta_u_y=0.03))
+    return mem, f_cur
+
+
+def test_configured_mu_reaches_the_constant_plane_step():
+    """Lines 21-23 use LocalizerParams.mu: 12 shared matches pass mu = 8, not mu = 15."""
+    from vmrt.memory.localization import Localizer, LocalizerParams
+    from vmrt.vision import match_features
+
+    mem, f_cur = _two_key_memory()
+    r = Localizer(mem, LocalizerParams(mu=8, mode="exhaustive")).localize(features=f_cur)
+    assert r.rule == "same_branch_closest" and r.direction_set == "backward"
+    assert r.candidates == (0, 1) and r.key_id == 1  # key image 1 is the closer one
+    d = r.constant_plane_distances
+    assert d[1] < d[0]
+    matches = {k: match_features(f_cur, mem.key(k).features) for k in (0, 1)}
+    pairs = r.pairs
+    for mu, rule, key in ((8, "same_branch_closest", 1), (15, "same_branch_most_matches", 0)):
+        loc = Localizer(mem, LocalizerParams(mu=mu, mode="exhaustive"))
+        dist = loc.constant_plane_distances(f_cur, 0, 1, matches)
+        assert (dist is None) == (mu == 15)
+        assert loc.constant_plane_distances(f_cur, 0, 1) == dist  # matching again: the same
+        # lines 11-29 over the same D, the constant-plane step with this localizer's mu
+        dec = select_key_image(pairs, mu=8, same_branch=mem.same_branch,
+                               closest=lambda a, b, loc=loc: loc.constant_plane_distances(f_cur, a, b, matches),
+                               path_cost=None)
+        assert (dec.rule, dec.key_id) == (rule, key)
+    # and line 3 with the same mu: nothing has more than 12 matches
+    assert not Localizer(mem, LocalizerParams(mu=12, mode="exhaustive")).localize(features=f_cur).localized

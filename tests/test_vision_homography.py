@@ -17,6 +17,7 @@ from vmrt.vision import (
     estimate_homography,
     estimate_with_constant_plane,
     make_extractor,
+    match_features,
     relative_pose,
 )
 from vmrt.vision.synthetic import (
@@ -26,6 +27,7 @@ from vmrt.vision.synthetic import (
     point_descriptors,
     points_in_view,
     pose_errors_deg,
+    twelve_point_triplet,
     two_views,
 )
 
@@ -318,3 +320,19 @@ def test_ground_motion_prior():
         rot, dirn = pose_errors_deg(dec.R_a_b, dec.t_a_b, tv.R_a_b, tv.t_a_b)
         assert rot <= ROT_TOL_DEG and dirn <= DIR_TOL_DEG
 
+
+@pytest.mark.parametrize("seed", range(3))
+def test_mu_decides_the_constant_plane_step(seed):
+    """Algorithm 2 lines 21-23 need more than mu matches in both pairs: the configured mu."""
+    f_cur, f_key1, f_key2, true_ratio = twelve_point_triplet(np.random.default_rng(seed))
+    assert match_features(f_cur, f_key1).count == 12 and match_features(f_cur, f_key2).count == 12
+    out = estimate_with_constant_plane(f_cur, f_key1, f_key2, K)  # the paper's mu = 8
+    assert out is not None
+    assert out[0].distance / out[1].distance == pytest.approx(true_ratio, rel=0.15)
+    assert constant_plane_poses(f_cur, f_key1, f_key2, K, mu=11) is not None
+    assert constant_plane_poses(f_cur, f_key1, f_key2, K, mu=12) is None  # 12 is not more than 12
+    assert estimate_with_constant_plane(f_cur, f_key1, f_key2, K, mu=15) is None
+    assert relative_pose(f_cur, f_key1, K, mu=8) is not None
+    assert relative_pose(f_cur, f_key1, K, mu=15) is None
+    with pytest.raises(VmrtError, match="mu must be"):
+        relative_pose(f_cur, f_key1, K, mu=-1)

@@ -290,6 +290,9 @@ class Localizer:
         self.params = params or LocalizerParams()
         if self.params.mode not in ("exhaustive", "retrieval"):
             raise VmrtError(f"localize: mode must be 'exhaustive' or 'retrieval', got {self.params.mode!r}")
+        mu = self.params.mu
+        if isinstance(mu, bool) or not isinstance(mu, int) or mu < 0:
+            raise VmrtError(f"localize: mu must be a non-negative integer (more than mu matches needed), got {mu!r}")
         self._extractor = extractor
         self._index = index
         self._planner = make_planner(self.params.planner, memory, self.params.cost)
@@ -370,14 +373,16 @@ class Localizer:
         """Lines 21-23: ||t_1||, ||t_2|| with the same three reference points of I.
 
         ``matches``: verified matches of fq with c1 and c2 already computed (reused: no new
-        matching, and the epipolar fits run on verified inliers)."""
+        matching, and the epipolar fits run on verified inliers). Both pairs need more than
+        ``params.mu`` matches and epipolar inliers, as in lines 2-3."""
         from vmrt.vision import estimate_with_constant_plane
 
         k1, k2 = self.memory.key(c1), self.memory.key(c2)
         pair = None
         if matches is not None and c1 in matches and c2 in matches:
             pair = (matches[c1], matches[c2])
-        out = estimate_with_constant_plane(fq, k1.features, k2.features, k1.K, matches=pair)
+        out = estimate_with_constant_plane(fq, k1.features, k2.features, k1.K, matches=pair,
+                                           mu=self.params.mu, ratio=self.params.ratio)
         if out is None:  # degenerate geometry: the caller falls back to the most matches
             return None
         d1, d2 = out

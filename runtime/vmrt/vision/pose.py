@@ -2,7 +2,9 @@
 
 ``relative_pose`` (Algorithm 2 lines 2-5 for one key image, and the servo loop's measure) and
 ``constant_plane_poses`` / ``estimate_with_constant_plane`` (Algorithm 2 lines 21-23: two
-key images against one virtual plane).
+key images against one virtual plane). ``mu`` is the paper's threshold: a pose needs more
+than ``mu`` matches (Sec. IV, mu = 8 by default; ``LocalizerParams.mu`` passes the
+configured one).
 
 Frame conventions (the one place they are stated; docs/vision.md repeats them)
 -----------------------------------------------------------------------------
@@ -47,7 +49,7 @@ from vmrt.vision.homography import HomographyEstimate, estimate_homography, virt
 from vmrt.vision.matching import Matches, candidate_matches
 from vmrt.vision.virtual_plane import largest_triangle, reference_candidates
 
-MU = 8  # minimum matches (paper Sec. IV: mu > 8)
+MU = 8  # the paper's mu (Sec. IV): a pose needs more than mu matches; the default of ``mu``
 DEPTH_CHECK_MIN = 8  # shared references this many or more: drop those with inconsistent depths
 
 
@@ -84,6 +86,12 @@ class RelativePose:
         return self.decomposition.key_image_ahead
 
 
+def _check_mu(mu: int, where: str) -> int:
+    if isinstance(mu, bool) or not isinstance(mu, (int, np.integer)) or mu < 0:
+        raise VmrtError(f"{where}: mu must be a non-negative integer (matches needed: more than mu), got {mu!r}")
+    return int(mu)
+
+
 def _pose_of_inliers(
     m: Matches, est: HomographyEstimate, K, previous=None, motion_prior=None
 ) -> RelativePose:
@@ -115,17 +123,20 @@ def relative_pose(
     ratio: float = 0.8,
     previous: Decomposition | None = None,
     motion_prior: GroundMotionPrior | None = None,
+    mu: int = MU,
 ) -> RelativePose | None:
     """Match current features fa with key features fb, estimate and decompose (Alg. 2 l. 2-5).
 
     The matches are ratio-tested and cross-checked, then made geometric by the estimator
     itself (its inliers, no separate RANSAC pass). reference: 3 indices into ``fa.keypoints``
     (current-image features) that define the virtual plane; None if any of them is not
-    matched. Returns None if there are mu = 8 verified matches or fewer.
+    matched. Returns None if there are ``mu`` matches or fewer, before or after the
+    estimator's inlier test (the virtual plane also needs more than 8 whatever mu).
     """
     K = check_K(K)
+    mu = _check_mu(mu, "relative_pose")
     m = candidate_matches(fa, fb, ratio=ratio, cross_check=True)
-    if m.count <= MU:
+    if m.count <= mu:
         return None
     refs = None
     if reference is not None:
@@ -143,7 +154,7 @@ def relative_pose(
         reference_idx=refs,
         motion_prior=motion_prior if method == "virtual_plane" else None,
     )
-    if est is None or est.inliers.sum() <= MU:
+    if est is None or est.inliers.sum() <= mu:
         return None
     return _pose_of_inliers(m, est, K, previous, motion_prior)
 
@@ -157,17 +168,20 @@ def constant_plane_poses(
     ratio: float = 0.8,
     motion_prior: GroundMotionPrior | None = None,
     matches: tuple[Matches, Matches] | None = None,
+    mu: int = MU,
 ) -> tuple[RelativePose, RelativePose] | None:
     """Algorithm 2 lines 21-23: poses of key images b1 and b2 w.r.t. a with one virtual plane.
 
     The epipolar geometry of each pair is fitted first; the 3 references are current-image
     features that are inliers in BOTH pairs (largest triangle in image a), so both
     homographies belong to the same 3D plane and both t are divided by the same d_a.
-    None if either pair has mu or fewer matches or fewer than 3 shared inliers.
-    ``matches``: the pairs' ``match_features(fa, fb1)`` and ``match_features(fa, fb2)`` when
-    already computed (verified matches: the epipolar fits run on clean data, no new matching).
+    None if either pair has ``mu`` or fewer matches or epipolar inliers, or fewer than 3
+    shared inliers. ``matches``: the pairs' ``match_features(fa, fb1)`` and
+    ``match_features(fa, fb2)`` when already computed (verified matches: the epipolar fits
+    run on clean data, no new matching).
     """
     K = check_K(K)
+    mu = _check_mu(mu, "constant_plane_poses")
     pairs = []
     given = (None, None) if matches is None else tuple(matches)
     if len(given) != 2:
@@ -175,10 +189,10 @@ def constant_plane_poses(
     for fb, m in zip((fb1, fb2), given, strict=True):
         if m is None:
             m = candidate_matches(fa, fb, ratio=ratio, cross_check=True)
-        if m.count <= MU:
+        if m.count <= mu:
             return None
         fit = fit_epipolar(m.pts_a, m.pts_b, K, np.ones(m.count, bool), motion_prior)
-        if fit is None or fit.inliers.sum() <= MU:
+        if fit is None or fit.inliers.sum() <= mu:
             return None
         pairs.append((m, fit))
     (m1, f1), (m2, f2) = pairs
@@ -224,15 +238,19 @@ def estimate_with_constant_plane(
     fb2: Features,
     K,
     *,
+    ratio: float = 0.8,
     motion_prior: GroundMotionPrior | None = None,
     matches: tuple[Matches, Matches] | None = None,
+    mu: int = MU,
 ) -> tuple[Decomposition, Decomposition] | None:
     """Decompositions of b1 and b2 w.r.t. a sharing one virtual plane (see constant_plane_poses).
 
     ``decomposition.distance`` (= ||t_a_b||, in units of the shared d_a) then orders the two
     key images by their distance to the current camera (Algorithm 2 line 24).
     """
-    poses = constant_plane_poses(fa, fb1, fb2, K, motion_prior=motion_prior, matches=matches)
+    poses = constant_plane_poses(
+        fa, fb1, fb2, K, ratio=ratio, motion_prior=motion_prior, matches=matches, mu=mu
+    )
     if poses is None:
         return None
     return poses[0].decomposition, poses[1].decomposition

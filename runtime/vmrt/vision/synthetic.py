@@ -12,7 +12,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from vmrt.transforms import angle_between
+from vmrt.transforms import angle_between, rot_y
 
 NAO_K = np.array(
     [[544.0, 0.0, 320.0], [0.0, 544.0, 240.0], [0.0, 0.0, 1.0]]
@@ -39,6 +39,13 @@ def points_in_view(
     z = rng.uniform(*depth_range, n)
     rays = np.c_[u, v, np.ones(n)] @ np.linalg.inv(K).T
     return rays * z[:, None]
+
+
+def points_at_pixels(pixels: np.ndarray, depths: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """(n, 3) points in camera a's frame seen at the (n, 2) ``pixels``, at the given depths (z)."""
+    px = np.asarray(pixels, dtype=np.float64)
+    rays = np.c_[px, np.ones(len(px))] @ np.linalg.inv(K).T
+    return rays * np.asarray(depths, dtype=np.float64)[:, None]
 
 
 def plane_points_in_view(
@@ -139,6 +146,24 @@ def features_of_view(
         bad = rng.random(len(p)) < outlier_ratio
         p[bad] = rng.uniform((0, 0), size, (int(bad.sum()), 2))
     return Features(p.astype(np.float32), descriptors[vis].copy(), "gftt_orb", size)
+
+
+def twelve_point_triplet(rng: np.random.Generator, s: float = 0.45, K: np.ndarray = NAO_K):
+    """(f_cur, f_key1, f_key2, true distance ratio) of 12 points (3-6 m from the current
+    camera, away from the epipoles) seen by three cameras on a line, every pair sharing the
+    12 matches: key 1 at the origin, key 2 1 m ahead, the current camera ``s`` m ahead (the
+    ratio is its distance to key 1 over its distance to key 2). The smallest constant-plane
+    case (Algorithm 2 lines 21-23): it passes the paper's mu = 8 and fails mu >= 12."""
+    u, v = np.meshgrid([60.0, 180.0, 420.0, 500.0], [70.0, 240.0, 410.0])
+    R_cur, c_cur = rot_y(-0.05), np.array([0.05, 0.01, s])
+    X = points_at_pixels(np.c_[u.ravel(), v.ravel()], rng.uniform(3.0, 6.0, 12), K) @ R_cur + c_cur
+    desc = point_descriptors(rng, 12)
+    R_key2, c_key2 = rot_y(0.03), np.array([0.02, 0.0, 1.0])
+    f_key1 = features_of_view(rng, X, desc, np.eye(3), np.zeros(3), K, noise_px=0.3)
+    f_key2 = features_of_view(rng, X, desc, R_key2, c_key2, K, noise_px=0.3)
+    f_cur = features_of_view(rng, X, desc, R_cur, c_cur, K, noise_px=0.3)
+    ratio = float(np.linalg.norm(c_cur) / np.linalg.norm(c_key2 - c_cur))
+    return f_cur, f_key1, f_key2, ratio
 
 
 def textured_image(rng: np.random.Generator, size: tuple[int, int] = IMAGE_SIZE) -> np.ndarray:
