@@ -1,5 +1,6 @@
-# Fast vision experiments: the robot base moved holonomically (no physics, no walking),
-# with a gait-like head sway; the same camera and topics as the dynamic session.
+# The main job on the kinematic simulator: the base moved holonomically by the servoing
+# node's velocity (no physics, no walking; a gait-like head sway), the same camera, memory
+# and mission. Fast: for vision and servoing experiments.
 #
 #   vmrt up configs/kinematic.yaml
 extends: default.yaml
@@ -8,5 +9,5 @@ nodes:
     params: {mode: kinematic, lockstep: false, sway: true}
   - name: locomotion
     enabled: false
-  - name: commander
+  - name: servoing
     remap: {cmd: cmd/base_velocity}

@@ -51,12 +51,12 @@ def assert_clean_exit(code: int, out: str) -> None:
     assert "failed" not in out and "Traceback" not in out and "SIGKILL" not in out, out[-3000:]
 
 
-def test_default_session_walks_with_every_node_as_a_process(tmp_path):
-    """configs/default.yaml: the sim (dynamic physics, lockstep) and the walking MPC really
+def test_scripted_walk_with_every_node_as_a_process(tmp_path):
+    """configs/scripted_walk.yaml: the sim (dynamic physics, lockstep) and the walking MPC really
     run: images at the camera rate, joint targets at the controller rate, the torso walked
     forward and nobody fell."""
     rec_path = tmp_path / "default.mcap"
-    code, out = vmrt_up(CONFIGS / "default.yaml", "--duration", "25", "--record", str(rec_path), timeout=150)
+    code, out = vmrt_up(CONFIGS / "scripted_walk.yaml", "--duration", "25", "--record", str(rec_path), timeout=150)
     assert_clean_exit(code, out)
     rec = Recording(rec_path)
     assert rec.finalized

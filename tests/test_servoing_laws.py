@@ -23,6 +23,7 @@ from vmrt.servoing import (
     register_law,
 )
 from vmrt.servoing.synthetic import exact_pose
+from vmrt.servoing.laws import available_laws
 from vmrt_sim.model import NAO_URDF
 
 K = np.array([[544.0, 0.0, 320.0], [0.0, 544.0, 240.0], [0.0, 0.0, 1.0]])
@@ -155,9 +156,13 @@ def test_registry_adds_and_builds_laws():
         assert isinstance(make_law("stop"), Stop)
         follower = PathFollower(CameraMount(NAO_URDF), "stop")
         assert follower.law.name == "stop"
-        with pytest.raises(VmrtError, match="already registered"):
-            register_law("stop", Stop)
-        register_law("stop", Stop, replace=True)
+        assert "stop" in available_laws()
+
+        class Stop2(Stop):
+            pass
+
+        register_law("stop", Stop2)  # registered again (a second discovery): the last one wins
+        assert isinstance(make_law("stop"), Stop2)
     finally:
         LAWS.pop("stop", None)
     with pytest.raises(VmrtError, match="unknown servoing law 'stop'.*ibvs, pbvs"):

@@ -1,8 +1,10 @@
 """Localization plugin: Algorithm 2 against a visual memory, as a Zenoh queryable.
 
 Service ``localization/localize`` (LocalizeRequest -> LocalizeReply): the request's image,
-or, when it carries none, the latest image received on ``camera/top/image``, is localized
-against the memory (``params.memory``, a folder written by ``vmrt memory build``) with the
+or, when it carries none, the latest camera frame, is localized against the memory: with
+``source: features`` the latest ``perception/features`` (one extraction per frame for the
+whole session: the perception node's points and descriptors), with ``source: image`` the
+latest ``camera/top/image`` (features extracted here) (``params.memory``, a folder written by ``vmrt memory build``) with the
 request's ``target`` for the branch rule. The reply carries the chosen key image, the rule
 that decided, and one diagnostics dict per compared key image (matches, direction,
 distance, whether it was one of the two candidates); "not localized" is ``ok=False``.
@@ -34,6 +36,8 @@ class Params(MemoryParams, PlannerParams):
     lazy: bool = Field(_LOC.lazy, description="compute homographies only as far as the decision needs "
                        "(same result); false: all of them, as the paper does")
     max_candidates: int = Field(10, ge=0, le=10000, description="pair diagnostics returned per reply")
+    source: Literal["image", "features"] = Field("image", description="the current frame: camera images "
+                                                 "(features extracted here) or the perception node's features")
 
 
 def reply_from_result(r, max_candidates: int = 10) -> m.LocalizeReply:
@@ -56,7 +60,9 @@ def reply_from_result(r, max_candidates: int = 10) -> m.LocalizeReply:
 
 
 @plugin(name="localization",
-        inputs={"image": Input("camera/top/image", m.Image, queue=1)},
+        inputs={"image": Input("camera/top/image", m.Image, queue=1, required=False, doc="source: image"),
+                "features": Input("perception/features", m.Features, queue=1, required=False,
+                                  doc="source: features (the perception node's)")},
         services={"localize": Service("localization/localize", m.LocalizeRequest, m.LocalizeReply)},
         params=Params)
 def run(node, params: Params) -> None:
@@ -70,20 +76,34 @@ def run(node, params: Params) -> None:
                                          lazy=params.lazy, planner=params.planner, cost=params.cost()),
                     index=load_retrieval_index(params.memory, mem))
     node.log.info("localization: memory %s, %d key images, mode %s", params.memory, len(mem), params.mode)
-    latest: m.Image | None = None
+    latest: dict[str, m.Message] = {}
     for ev in node.events():
-        if ev.kind == "input" and ev.name == "image":
-            latest = ev.value
+        if ev.kind == "input":
+            latest[ev.name] = ev.value
         elif ev.kind == "request":
             req: m.LocalizeRequest = ev.value
-            img = req.image if req.image is not None else latest
-            if img is None:
-                ev.reply(m.LocalizeReply(ok=False, rule="no_image",
-                                         text="no image in the request and none received on camera/top/image"))
+            frame = req.image if req.image is not None else latest.get(params.source)
+            if frame is None:
+                ev.reply(m.LocalizeReply(ok=False, rule="no_image", text=f"no image in the request and no "
+                                         f"{params.source} received on {node.keys[params.source]}"))
                 continue
             try:
-                r = loc.localize(img.array(), target=req.target)
+                if isinstance(frame, m.Features):
+                    r = loc.localize(features=_vision_features(frame, mem.feature_method), target=req.target)
+                else:
+                    r = loc.localize(frame.array(), target=req.target)
             except VmrtError as e:
                 ev.reply(m.LocalizeReply(ok=False, rule="error", text=str(e)))
                 continue
             ev.reply(reply_from_result(r, params.max_candidates))
+
+
+def _vision_features(f: m.Features, method: str):
+    """A vmrt.Features message as the vision core's Features (the memory's method only)."""
+    from vmrt.errors import VmrtError
+    from vmrt.vision import Features
+
+    if f.method != method:
+        raise VmrtError(f"perception/features are {f.method!r}, the memory's key images {method!r}: set the "
+                        f"perception node's method to {method!r}")
+    return Features(f.points.astype("float32"), f.descriptors, f.method, (int(f.width), int(f.height)))

@@ -18,16 +18,18 @@ LawFactory = Callable[..., ServoLaw]
 LAWS: dict[str, LawFactory] = {"pbvs": PBVS, "ibvs": IBVS}
 
 
-def register_law(name: str, factory: LawFactory, *, replace: bool = False) -> None:
-    """Add a law under ``name``; refuses to overwrite one unless ``replace=True``."""
+def register_law(name: str, factory: LawFactory) -> None:
+    """Add a law under ``name`` (a name registered again: the last one wins, as for the other
+    swap points; plugin discovery may run more than once in a process)."""
     if not isinstance(name, str) or not name:
         raise VmrtError(f"register_law: the name must be a non-empty string, got {name!r}")
     if not callable(factory):
         raise VmrtError(f"register_law({name!r}): the factory must be callable, got {factory!r}")
-    if name in LAWS and not replace:
-        raise VmrtError(f"register_law: a law named {name!r} is already registered ({LAWS[name]!r}); "
-                        "pass replace=True to override it")
     LAWS[name] = factory
+
+
+def available_laws() -> list[str]:
+    return list(LAWS)
 
 
 def make_law(name: str, **params) -> ServoLaw:
