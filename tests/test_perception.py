@@ -79,7 +79,7 @@ def test_ids_are_stable_across_a_small_shift(gray):
     assert len(common) > 0.85 * len(pa)
     moved = np.array([pb[i] - pa[i] for i in common])
     err = np.linalg.norm(moved - [2.5, -1.5], axis=1)
-    assert np.mean(err < 0.5) > 0.97
+    assert np.mean(err < 0.5) > 0.9 and np.median(err) < 0.1  # (re-anchored on corners of a resampled image)
     tracked = dict(zip(b.ids.tolist(), b.tracked.tolist(), strict=True))
     assert all(tracked[i] for i in common)
 
@@ -150,8 +150,14 @@ def test_encodings_give_the_same_points(gray):
     as_bgr = m.Image.from_array(rgb[:, :, ::-1].copy(), NAO_K, encoding="bgr8", stamp=1.0)
     mono = cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)
     as_mono = m.Image.from_array(mono, NAO_K, stamp=1.0)
-    f = [_run([img])[0] for img in (as_rgb, as_bgr, as_mono)]
-    assert np.array_equal(f[0].points, f[1].points) and np.array_equal(f[0].points, f[2].points)
+    padded = np.zeros((480, 640 * 3 + 64), np.uint8)  # rows of 1984 bytes, 1920 of them pixels
+    padded[:, : 640 * 3] = rgb.reshape(480, -1)
+    as_padded = m.Image(width=640, height=480, encoding="rgb8", step=padded.shape[1], data=padded.tobytes(),
+                        K=list(NAO_K.ravel()), stamp=1.0)
+    f = [_run([img])[0] for img in (as_rgb, as_bgr, as_mono, as_padded)]
+    assert len(f[0].ids) > 300
+    for g in f[1:]:
+        assert np.array_equal(f[0].points, g.points) and np.array_equal(f[0].descriptors, g.descriptors)
 
 
 def test_bad_images_are_skipped_and_logged_once_per_kind(gray, caplog):

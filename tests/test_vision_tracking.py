@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import cv2
 import numpy as np
 import pytest
 
@@ -169,3 +170,68 @@ def test_bad_settings_are_refused():
         PointTracker(margin=-1)
     with pytest.raises(VmrtError, match="win_size"):
         PointTracker(win_size=1)
+
+
+def _zoom(img, s, dx=0.0):
+    h, w = img.shape[:2]
+    M = cv2.getRotationMatrix2D((w / 2 + dx, h / 2), 0.0, s)
+    return cv2.warpAffine(img, M, (w, h), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_REFLECT)
+
+
+def _refined(img, pts):
+    """Where detection's sub-pixel refinement puts the corner nearest to each point."""
+    from vmrt.vision.features import _SUBPIX_CRITERIA
+
+    q = np.ascontiguousarray(pts, dtype=np.float32).reshape(-1, 1, 2).copy()
+    cv2.cornerSubPix(img, q, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
+    return q.reshape(-1, 2)
+
+
+def test_reanchored_tracks_stay_on_their_corners(image):
+    from vmrt.vision import make_extractor
+
+    ex = make_extractor(max_features=300)
+    frames = [_zoom(image, 1.0 + 0.01 * k) for k in range(12)]  # walking towards a wall
+    off_corner = {}
+    for reanchor in (0.0, 1.0):
+        tr = PointTracker(ex, reanchor_px=reanchor)
+        tr.start(frames[0])
+        for f in frames[1:]:
+            t = tr.update(f)
+        old = t.pts[t.status]
+        assert len(old) > 150
+        off_corner[reanchor] = np.median(np.linalg.norm(_refined(frames[-1], old) - old, axis=1))
+    assert off_corner[1.0] < 0.05 and off_corner[0.0] > 0.15  # pure LK drifts off them
+
+
+def test_a_track_that_leaves_its_corner_ends():
+    img = np.zeros((200, 200), np.uint8)
+    img[60:140, 60:140] = 200  # a square
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    on = _refined(img, [[59.5, 59.5]])[0]  # its top-left corner
+    corner = _refined(img, [[139.5, 59.5]])[0]  # its top-right corner
+    off = corner + [2.0, 2.0]  # 2.8 px from it
+    for reanchor, survivors in ((1.0, 1), (4.0, 2)):
+        tr = PointTracker(max_corners=10, min_tracks=1, reanchor_px=reanchor)
+        t0 = tr.start(img, np.array([on, off], np.float32))
+        t1 = tr.update(img)
+        assert t1.count == survivors and t1.ids[0] == t0.ids[0] and t1.status.all()
+        assert np.linalg.norm(t1.pts[0] - on) < 0.02
+        if survivors == 2:  # kept, and moved onto the corner
+            assert np.linalg.norm(t1.pts[1] - corner) < 0.05
+
+
+def test_coverage_redetects_where_tracks_left(image):
+    wide = textured_image(np.random.default_rng(4), (1000, 480))
+    frames = [np.ascontiguousarray(wide[:, 20 * k : 20 * k + 640]) for k in range(8)]  # a pan: view moves right
+    redetected = {}
+    for cov in (0.0, 0.9):
+        tr = PointTracker(max_corners=300, min_tracks=20, min_coverage=cov)
+        tr.start(frames[0])
+        new_right = 0
+        for f in frames[1:]:
+            t = tr.update(f)
+            new_right += int((t.pts[~t.status, 0] > 480).sum())  # corners found in the part that came in
+        redetected[cov] = new_right
+        assert t.count <= 300
+    assert redetected[0.0] == 0 and redetected[0.9] > 20

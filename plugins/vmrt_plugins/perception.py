@@ -6,13 +6,17 @@ and carrying its seq (``image_seq``), size and intrinsics ``K``.
 
 Points are Shi-Tomasi corners (the extractor of ``method``, with ``max_features`` corners)
 followed from frame to frame by pyramidal Lucas-Kanade with a forward-backward check
-(:class:`vmrt.vision.tracking.PointTracker`): a tracked point keeps its id; when fewer than
-``min_tracks`` survive, new corners are detected away from the survivors, with new ids.
-Every frame, each point gets the descriptor that ``method`` computes for key images (same
-describer, keypoint size, upright), so a consumer can match the current points against
-key images by descriptor and keep the track ids; a point that cannot be described is left
-out of the message. With ``tracking: false`` corners are detected in every frame, with
-fresh ids, ``tracked`` all False.
+(:class:`vmrt.vision.tracking.PointTracker`); a tracked point keeps its id and is moved back
+onto its corner every frame (``reanchor_px``: LK alone drifts off it, and the poses
+estimated from such points against key images were several times worse). New corners,
+with new ids, are detected away from the survivors when fewer than ``min_tracks`` survive
+or when the tracks have left part of the image (``min_coverage``: a turn brings in a view
+that no track covers, and that the next key image sees). Every frame, each point gets the
+descriptor that ``method`` computes for key images (same describer, keypoint size,
+upright), so a consumer can match the current points against key images by descriptor
+and keep the track ids; a point that cannot be described is left out of the message.
+With ``tracking: false`` corners are detected in every frame, with fresh ids, ``tracked``
+all False. The defaults come from ``tools/bench_perception.py``.
 
 A bad image (unknown encoding, empty, fewer bytes than its size says, too small) is
 skipped and logged once per kind; no input stops the node.
@@ -33,13 +37,18 @@ from vmrt.plugin import Input, Output, plugin
 class Params(BaseModel):
     method: Literal["gftt_orb", "gftt_sift"] = Field(
         "gftt_orb", description="descriptor of the visual memory's key images (the vision core's DEFAULT_METHOD)")
-    max_features: int = Field(1000, ge=1, le=5000, description="most points per image (corners detected, tracks alive)")
+    max_features: int = Field(500, ge=1, le=5000, description="most points per image (corners detected, tracks "
+                              "alive); against 300-corner key images 1000 matched no better than 500")
     tracking: bool = Field(True, description="follow points with LK (stable ids); false: detect in every frame")
     min_tracks: int | None = Field(None, ge=1, description="re-detect when fewer tracks survive "
                                    "(default: half of max_features)")
-    win_size: int = Field(21, ge=5, le=61, description="LK window side, px")
+    min_coverage: float = Field(0.9, ge=0, le=1, description="re-detect when fewer than this share of the image "
+                                "cells (80 px) that held a track after the last detection still hold one; 0: off")
+    win_size: int = Field(11, ge=5, le=61, description="LK window side, px")
     max_level: int = Field(3, ge=0, le=6, description="LK pyramid levels above the image")
     fb_threshold_px: float = Field(1.0, gt=0, description="largest forward-backward error of a kept track, px")
+    reanchor_px: float = Field(1.0, ge=0, description="move each track onto its corner every frame (no LK drift) "
+                               "and end it if that moves it further than this, px; 0: pure LK")
 
     @model_validator(mode="after")
     def _min_tracks_fits(self) -> Params:
@@ -59,7 +68,8 @@ class Perception:
         self.params = params
         self.extractor = make_extractor(params.method, max_features=params.max_features)
         self.tracker = PointTracker(self.extractor, win_size=params.win_size, max_level=params.max_level,
-                                    fb_threshold_px=params.fb_threshold_px, min_tracks=params.min_tracks)
+                                    fb_threshold_px=params.fb_threshold_px, reanchor_px=params.reanchor_px,
+                                    min_tracks=params.min_tracks, min_coverage=params.min_coverage)
         # a smaller image has no room for a point inside the descriptor's border
         self.min_size = 2 * self.tracker.margin + 16
         self.log = log

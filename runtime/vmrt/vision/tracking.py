@@ -2,7 +2,12 @@
 
 :class:`PointTracker` follows points with ``calcOpticalFlowPyrLK`` and keeps a track only if
 tracking it back from the new frame lands within ``fb_threshold_px`` of where it started
-(forward-backward check). When fewer than ``min_tracks`` survive, new Shi-Tomasi corners are
+(forward-backward check). With ``reanchor_px`` > 0 each surviving track is then moved onto
+its corner in the new image (``cornerSubPix``, as detection refines corners), so it does not
+drift, and it ends if that moved it more than ``reanchor_px`` (it no longer sits on a corner).
+When fewer than ``min_tracks`` survive, or the tracks have left part of the image (fewer
+than ``min_coverage`` of the grid cells that held one after the last detection still do:
+a turn brings in a view no track covers), new Shi-Tomasi corners are
 detected away from the surviving tracks (at least ``min_distance`` px) and get new ids; at
 most ``max_corners`` tracks are alive at any time. Every track has a stable integer id, so a
 caller can keep the correspondence of each track with a key-image point across frames. A
@@ -24,6 +29,8 @@ import numpy as np
 
 from vmrt.errors import VmrtError
 from vmrt.vision.features import _SUBPIX_CRITERIA, FeatureExtractor, to_gray
+
+COVERAGE_CELL_PX = 80  # side of the grid cells of the coverage test (8 x 6 on 640 x 480)
 
 
 @dataclass(frozen=True)
@@ -97,8 +104,11 @@ class PointTracker:
     descriptor border sets ``margin``. max_corners: the most tracks alive (and corners
     detected at the start). subpixel: refine detected corners with ``cornerSubPix``.
     win_size, max_level: LK window (px) and pyramid levels above the image. fb_threshold_px:
-    max forward-backward error. min_tracks: re-detect when fewer tracks survive (default:
-    half of max_corners). margin: tracks and detections stay this many px inside the
+    max forward-backward error. reanchor_px: re-anchor tracks on their corners, ending those
+    moved further (0: off, pure LK). min_tracks: re-detect when fewer tracks survive (default:
+    half of max_corners). min_coverage: re-detect when fewer than this share of the
+    ``COVERAGE_CELL_PX`` grid cells holding a track after the last detection still hold
+    one (0: off). margin: tracks and detections stay this many px inside the
     border (default: the extractor's descriptor margin, else 0).
     """
 
@@ -114,7 +124,9 @@ class PointTracker:
         win_size: int = 21,
         max_level: int = 3,
         fb_threshold_px: float = 1.0,
+        reanchor_px: float = 0.0,
         min_tracks: int | None = None,
+        min_coverage: float = 0.0,
         margin: int | None = None,
     ) -> None:
         if extractor is not None:  # detect with the extractor's Shi-Tomasi settings
@@ -123,19 +135,24 @@ class PointTracker:
             min_distance, block_size, subpixel = g.min_distance, g.block_size, g.subpixel
             if margin is None:
                 margin = descriptor_margin(extractor)
-        if max_corners < 1 or win_size < 3 or max_level < 0 or fb_threshold_px <= 0:
-            raise VmrtError("PointTracker: needs max_corners >= 1, win_size >= 3, max_level >= 0, "
-                            f"fb_threshold_px > 0 (got {max_corners}, {win_size}, {max_level}, {fb_threshold_px})")
+        if max_corners < 1 or win_size < 3 or max_level < 0 or fb_threshold_px <= 0 or reanchor_px < 0:
+            raise VmrtError("PointTracker: needs max_corners >= 1, win_size >= 3, max_level >= 0, fb_threshold_px > 0, "
+                            f"reanchor_px >= 0 (got {max_corners}, {win_size}, {max_level}, {fb_threshold_px}, "
+                            f"{reanchor_px})")
         self.max_corners = int(max_corners)
         self.quality_level = quality_level
         self.min_distance = min_distance
         self.block_size = block_size
         self.subpixel = bool(subpixel)
         self.fb_threshold_px = fb_threshold_px
+        self.reanchor_px = float(reanchor_px)
         self.min_tracks = max(1, self.max_corners // 2) if min_tracks is None else int(min_tracks)
         if not 1 <= self.min_tracks <= self.max_corners:
             raise VmrtError(f"PointTracker: min_tracks must be in [1, max_corners = {self.max_corners}], "
                             f"got {self.min_tracks}")
+        if not 0.0 <= min_coverage <= 1.0:
+            raise VmrtError(f"PointTracker: min_coverage must be in [0, 1], got {min_coverage}")
+        self.min_coverage = float(min_coverage)
         self.margin = 0 if margin is None else int(margin)
         if self.margin < 0:
             raise VmrtError(f"PointTracker: margin must be >= 0 px, got {self.margin}")
@@ -152,6 +169,7 @@ class PointTracker:
         self._pts = np.zeros((0, 2), np.float32)
         self._ids = np.zeros(0, np.int64)
         self._next_id = 0
+        self._covered = np.zeros(0, np.intp)  # coverage cells holding a track after the last detection
 
     @property
     def started(self) -> bool:
@@ -195,6 +213,14 @@ class PointTracker:
         pts = pts.reshape(-1, 2)
         return pts[self._inside(pts, gray.shape)]  # the refinement may move a corner out
 
+    def _cells(self, pts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
+        """The indices of the coverage-grid cells holding at least one of ``pts``."""
+        h, w = shape[:2]
+        nx, ny = max(1, round(w / COVERAGE_CELL_PX)), max(1, round(h / COVERAGE_CELL_PX))
+        cx = np.clip((pts[:, 0] * (nx / w)).astype(np.intp), 0, nx - 1)
+        cy = np.clip((pts[:, 1] * (ny / h)).astype(np.intp), 0, ny - 1)
+        return np.unique(cy * nx + cx)
+
     def _new_ids(self, n: int) -> np.ndarray:
         ids = np.arange(self._next_id, self._next_id + n, dtype=np.int64)
         self._next_id += n
@@ -215,6 +241,7 @@ class PointTracker:
         self._prev = gray
         self._pts = np.ascontiguousarray(pts, dtype=np.float32).copy()
         self._ids = self._new_ids(len(self._pts))
+        self._covered = self._cells(self._pts, gray.shape)
         self.timings_ms = {"track": 0.0, "detect": 1e3 * (time.perf_counter() - t0)}
         return Tracks(
             self._ids.copy(), self._pts.copy(), np.zeros(len(self._ids), bool), len(self._ids)
@@ -237,16 +264,28 @@ class PointTracker:
             good = (st1.ravel() == 1) & (st2.ravel() == 1) & (fb < self.fb_threshold_px)
             good &= self._inside(p1, gray.shape)
             pts, ids = p1[good].astype(np.float32), ids[good]
+            if self.reanchor_px > 0 and len(pts):  # back onto the corner: LK's error does not add up
+                q = pts.reshape(-1, 1, 2).copy()
+                cv2.cornerSubPix(gray, q, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
+                q = q.reshape(-1, 2)
+                on_corner = (np.linalg.norm(q - pts, axis=1) <= self.reanchor_px) & self._inside(q, gray.shape)
+                pts, ids = q[on_corner], ids[on_corner]
         status = np.ones(len(ids), bool)
         n_new = 0
         t1 = time.perf_counter()
-        if len(pts) < self.min_tracks:
+        thin = len(pts) < self.min_tracks
+        if not thin and self.min_coverage > 0 and len(self._covered):
+            kept = np.isin(self._covered, self._cells(pts, gray.shape)).mean()  # 1 = all cells still hold a track
+            thin = kept < self.min_coverage
+        if thin:
             new = self._detect(gray, self.max_corners - len(pts), pts)
             n_new = len(new)
             if n_new:
                 pts = np.vstack([pts, new]).astype(np.float32)
                 ids = np.concatenate([ids, self._new_ids(n_new)])
                 status = np.concatenate([status, np.zeros(n_new, bool)])
+        if n_new:
+            self._covered = self._cells(pts, gray.shape)
         self._prev, self._pts, self._ids = gray, pts, ids
         self.timings_ms = {"track": 1e3 * (t1 - t0), "detect": 1e3 * (time.perf_counter() - t1)}
         return Tracks(ids.copy(), pts.copy(), status, n_new)
