@@ -235,3 +235,22 @@ def test_coverage_redetects_where_tracks_left(image):
         redetected[cov] = new_right
         assert t.count <= 300
     assert redetected[0.0] == 0 and redetected[0.9] > 20
+
+
+def test_coverage_does_not_search_a_blank_area_every_frame():
+    img = np.zeros((480, 640), np.uint8)
+    for x0, y0 in ((60, 60), (200, 260), (400, 80), (480, 300)):
+        img[y0 : y0 + 80, x0 : x0 + 80] = 200  # four squares, 16 corners
+    img = cv2.GaussianBlur(img, (0, 0), 1.0)
+    half = img.copy()
+    half[:, 330:] = 0  # the right half turns blank: its tracks end, and no corner is there
+    tr = PointTracker(max_corners=300, min_tracks=1, min_coverage=0.9)
+    assert tr.start(img).count == 16
+    searches = []
+    detect = tr._detect
+    tr._detect = lambda *a: searches.append(1) or detect(*a)
+    t = tr.update(half)
+    assert len(searches) == 1 and t.count == 8 and t.n_redetected == 0  # coverage dropped: one search
+    for _ in range(3):
+        t = tr.update(half)
+    assert len(searches) == 1 and t.count == 8  # and not again while nothing changes

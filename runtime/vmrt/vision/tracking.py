@@ -163,7 +163,7 @@ class PointTracker:
         )
         r = max(1, int(round(min_distance)))
         self._avoid_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
-        #: milliseconds of the last update: "track" (LK forward + backward), "detect" (new corners)
+        #: milliseconds of the last update: "track" (LK forward + backward, re-anchoring), "detect" (new corners)
         self.timings_ms: dict[str, float] = {"track": 0.0, "detect": 0.0}
         self._prev: np.ndarray | None = None
         self._pts = np.zeros((0, 2), np.float32)
@@ -284,7 +284,8 @@ class PointTracker:
                 pts = np.vstack([pts, new]).astype(np.float32)
                 ids = np.concatenate([ids, self._new_ids(n_new)])
                 status = np.concatenate([status, np.zeros(n_new, bool)])
-        if n_new:
+            # what this detection covered (also when it found nothing: a blank wall is not
+            # searched again every frame for coverage, only while tracks are below min_tracks)
             self._covered = self._cells(pts, gray.shape)
         self._prev, self._pts, self._ids = gray, pts, ids
         self.timings_ms = {"track": 1e3 * (t1 - t0), "detect": 1e3 * (time.perf_counter() - t1)}
