@@ -1,6 +1,7 @@
 """Bus benchmark: 640 x 480 RGB frames between two processes, vmrt vs raw zenoh-python.
 
 Run:  python tools/bench_bus.py [--seconds 5] [--rounds 10] [--burst 300] [--no-shm]   (about 6 minutes)
+      python tools/bench_bus.py --quick    (one round of 2 s and a burst of 100: about 20 s)
 
 Two processes per run, a sender and a receiver on loopback peer sessions:
 - ``raw``: zenoh ``put(bytes)`` of the frame; the receiver takes ``payload.to_bytes()`` and
@@ -166,9 +167,9 @@ def run_once(mode: str, seconds: float, burst: int) -> dict:
     n = int(seconds * 30)
     with tempfile.NamedTemporaryFile(suffix=".json", delete=False) as tf:
         out = tf.name
-    run_pair(os.path.abspath(__file__), ["--mode", mode, "--endpoint", endpoint, "--out", out, "--total", str(n + burst)],
-             ["--mode", mode, "--endpoint", endpoint, "--seconds", str(seconds), "--burst", str(burst)],
-             timeout=seconds + 60)
+    common = ["--mode", mode, "--endpoint", endpoint]
+    run_pair(os.path.abspath(__file__), [*common, "--out", out, "--total", str(n + burst)],
+             [*common, "--seconds", str(seconds), "--burst", str(burst)], timeout=seconds + 60)
     with open(out) as f:
         d = json.load(f)
     os.unlink(out)
@@ -188,11 +189,15 @@ def main() -> None:
     ap.add_argument("--endpoint")
     ap.add_argument("--out")
     ap.add_argument("--total", type=int, default=0)
-    ap.add_argument("--seconds", type=float, default=5.0)
-    ap.add_argument("--burst", type=int, default=300)
-    ap.add_argument("--rounds", type=int, default=10)
+    ap.add_argument("--quick", action="store_true", help="one round of 2 s, a burst of 100 (the defaults below)")
+    ap.add_argument("--seconds", type=float, default=None, help="paced seconds per run (default 5; quick 2)")
+    ap.add_argument("--burst", type=int, default=None, help="burst frames per run (default 300; quick 100)")
+    ap.add_argument("--rounds", type=int, default=None, help="rounds (default 10; quick 1)")
     ap.add_argument("--no-shm", action="store_true", help="turn Zenoh's shared-memory transport off in both paths")
     a = ap.parse_args()
+    for name, full, quick in (("seconds", 5.0, 2.0), ("burst", 300, 100), ("rounds", 10, 1)):
+        if getattr(a, name) is None:
+            setattr(a, name, quick if a.quick else full)
     if a.role == "send":
         return send(a.mode, a.endpoint, a.seconds, a.burst)
     if a.role == "receive":

@@ -1,6 +1,7 @@
 """Where an image's latency goes, stage by stage, through vmrt and through raw zenoh-python.
 
 Run:  python tools/bench_bus_stages.py [--rounds 4] [--frames 150]   (about 2 minutes)
+      python tools/bench_bus_stages.py --quick    (one round of 60 frames: about 15 s)
 
 The set-up of tools/bench_bus.py (640 x 480 RGB at 30 Hz between two processes on
 loopback peer sessions, the paths taking turns), with CLOCK_MONOTONIC timestamps (shared by
@@ -32,7 +33,9 @@ import tempfile
 import time
 
 import numpy as np
-from bench_bus import H, KEY, W, run_pair  # tools/ is on the path when this runs as a script
+
+from bench_bus import KEY, H, W, run_pair  # tools/ is on the path when this runs as a script
+
 STAGES = [("put", "t0", "t1"), ("to callback", "t0", "t2"), ("in callback", "t2", "t3"),
           ("callback to loop", "t2", "t4"), ("loop to array", "t4", "t5"), ("total", "t0", "t5")]
 
@@ -188,9 +191,14 @@ def main() -> None:
     ap.add_argument("--mode", choices=["raw", "vmrt"], default="raw")
     ap.add_argument("--endpoint")
     ap.add_argument("--out")
-    ap.add_argument("--frames", type=int, default=150)
-    ap.add_argument("--rounds", type=int, default=4)
+    ap.add_argument("--quick", action="store_true", help="one round of 60 frames (the defaults below)")
+    ap.add_argument("--frames", type=int, default=None, help="frames per run (default 150; quick 60)")
+    ap.add_argument("--rounds", type=int, default=None, help="rounds (default 4; quick 1)")
     a = ap.parse_args()
+    if a.frames is None:
+        a.frames = 60 if a.quick else 150
+    if a.rounds is None:
+        a.rounds = 1 if a.quick else 4
     if a.role == "send":
         return send(a.mode, a.endpoint, a.frames, a.out)
     if a.role == "receive":
@@ -222,8 +230,9 @@ def main() -> None:
     def diff(name: str) -> float:
         return float(np.median([v[name] - r[name] for r, v in zip(per["raw"], per["vmrt"])]))
 
+    lost = f"; {skipped} round(s) with a lost frame left out" if skipped else ""
     t = Table(title=f"640x480 RGB at 30 Hz, {len(per['raw'])} round(s) x {a.frames} frames: median over rounds "
-                    f"of each stage's median (us)" + (f"; {skipped} round(s) with a lost frame left out" if skipped else ""))
+                    f"of each stage's median (us){lost}")
     for c in ("stage", "raw zenoh", "vmrt", "vmrt - raw (paired)"):
         t.add_column(c, justify="left" if c == "stage" else "right")
     for name, _, _ in STAGES:

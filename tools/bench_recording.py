@@ -1,6 +1,7 @@
 """Recording throughput and drops at camera rate: 30 Hz 640x480 RGB plus the other topics.
 
 Run: ``python tools/bench_recording.py [--duration 10] [--compression zstd|lz4|none]``
+     ``python tools/bench_recording.py --quick`` (3 s of traffic: about 10 s)
 
 A real session (vmrt.launcher.Launcher with only the ``recorder`` node, its own process)
 receives from this process, at the simulator's rates: the camera (30 Hz, 640x480 rgb8,
@@ -23,6 +24,7 @@ import time
 from pathlib import Path
 
 import numpy as np
+
 from vmrt import bus, codec
 from vmrt import messages as m
 
@@ -45,12 +47,16 @@ def _scene(rng) -> np.ndarray:
 
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--duration", type=float, default=10.0)
+    ap.add_argument("--quick", action="store_true", help="3 s of traffic instead of 10")
+    ap.add_argument("--duration", type=float, default=None, help="seconds of traffic (default 10; quick 3)")
     ap.add_argument("--compression", default="zstd", choices=["zstd", "lz4", "none"])
     args = ap.parse_args()
+    if args.duration is None:
+        args.duration = 3.0 if args.quick else 10.0
 
     from rich.console import Console
     from rich.table import Table
+
     from vmrt.config import Config
     from vmrt.launcher import Launcher
     from vmrt.recording.reader import Recording

@@ -8,6 +8,7 @@ this process (renderer threads included: what the loop would reach on an idle co
 Target: a real-time factor >= 1.0 at 10 Hz in both modes.
 
     python tools/bench_sim.py [--seconds 4] [--world open_room]
+    python tools/bench_sim.py --quick      (1 simulated second per configuration: about 5 s)
 
 The last line of stdout is a JSON object of the headline figures.
 """
@@ -46,9 +47,12 @@ def measure(mode: str, camera_hz: float, seconds: float, world: str) -> dict:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--seconds", type=float, default=4.0, help="simulated seconds per configuration")
+    ap.add_argument("--quick", action="store_true", help="1 simulated second per configuration instead of 4")
+    ap.add_argument("--seconds", type=float, default=None, help="simulated seconds per configuration (default 4)")
     ap.add_argument("--world", default="open_room")
     a = ap.parse_args()
+    if a.seconds is None:
+        a.seconds = 1.0 if a.quick else 4.0
     rows = [measure(mode, hz, a.seconds, a.world) for mode in ("kinematic", "dynamic") for hz in (10.0, 30.0)]
     try:
         from rich.console import Console
