@@ -24,6 +24,7 @@ from vmrt.transforms import (
     rot_z,
     rotation_angle,
     skew,
+    wrap_angle,
     yaw_of,
 )
 
@@ -169,3 +170,14 @@ def test_body_optical_axes():
     assert _is_rotation(R_BODY_OPTICAL)
     with pytest.raises(ValueError):
         R_BODY_OPTICAL[0, 0] = 1.0  # a shared constant is read-only
+
+
+def test_wrap_angle():
+    assert wrap_angle(0.5) == pytest.approx(0.5)
+    assert wrap_angle(2 * math.pi + 0.5) == pytest.approx(0.5)
+    assert wrap_angle(-3 * math.pi / 2) == pytest.approx(math.pi / 2)
+    assert wrap_angle(3.0 - 2 * math.pi * 5) == pytest.approx(3.0)
+    assert abs(wrap_angle(math.pi)) == pytest.approx(math.pi)
+    for a in np.linspace(-20, 20, 101):
+        w = wrap_angle(a)
+        assert -math.pi <= w <= math.pi and math.cos(w - a) == pytest.approx(1.0)

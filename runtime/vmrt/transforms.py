@@ -166,6 +166,11 @@ def planar_pose(x: float, y: float, yaw: float, z: float = 0.0) -> np.ndarray:
     return T
 
 
+def wrap_angle(angle: float) -> float:
+    """``angle`` (radians) wrapped to [-pi, pi]: ``atan2(sin, cos)``."""
+    return math.atan2(math.sin(angle), math.cos(angle))
+
+
 def yaw_of(T) -> float:
     """Heading (radians) about z of a rotation or pose (3x3 or 4x4): the angle of its x axis
     projected on the xy plane, ``atan2(R[1, 0], R[0, 0])``."""
