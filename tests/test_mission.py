@@ -75,6 +75,12 @@ def _states(node) -> list[m.MissionState]:
     return node.sent["state"]
 
 
+def _settle(node) -> None:
+    """The session time after arrival that the mission waits (settle_s = 0.5 here)."""
+    for _ in range(6):
+        node.advance(0.1)
+
+
 def _servo(node, status: str, index: int, path: list[int], goal_id: int = 1) -> None:
     node.feed("servo_state", m.ServoState(status=status, path_index=index, key_image=path[index], path=path,
                                           goal_id=goal_id, path_length=len(path)))
@@ -95,6 +101,8 @@ def test_goal_to_arrival_with_progress(memory_dir):
     assert st.stage == "following" and st.path_index == 3 and st.distance_left_images == 1
     assert st.distance_left_cost > 0
     _servo(node, "arrived", 4, path)
+    assert _states(node)[-1].stage == "arriving" and _states(node)[-1].outcome == ""  # the robot settles
+    _settle(node)
     node.join()
     st = _states(node)[-1]
     assert st.stage == "done" and st.outcome == "arrived" and st.distance_left_images == 0
@@ -140,6 +148,7 @@ def test_lost_then_recovered_reports_the_cause(memory_dir):
     rec = [e for e in node.sent["events"] if e.kind == "recovery"]
     assert len(rec) == 1 and "servoing lost the key image 2" in rec[0].text and rec[0].data["recovery"] == 1
     _servo(node, "arrived", 3, new.path)
+    _settle(node)
     node.join()
     st = _states(node)[-1]
     assert st.outcome == "arrived" and st.recoveries == 1
@@ -189,6 +198,7 @@ def test_a_new_goal_mid_way_replans_from_where_the_robot_is(memory_dir):
     _servo(node, "arrived", 4, first.path, goal_id=1)  # the old goal's last word: ignored
     assert _states(node)[-1].outcome == ""
     _servo(node, "arrived", 1, second.path, goal_id=2)
+    _settle(node)
     node.join()
     st = _states(node)[-1]
     assert st.goal_id == 2 and st.outcome == "arrived" and st.target == "main:3"
@@ -214,6 +224,7 @@ def test_final_error_and_report(memory_dir, tmp_path):
         node.feed("camera_pose", m.Pose.from_matrix(T, stamp=node.now()))
         node.advance(0.3)
     _servo(node, "arrived", 1, [4, 5])
+    _settle(node)
     node.join()
     st = _states(node)[-1]
     assert st.outcome == "arrived" and "5.0 cm and 1.00 deg" in st.text

@@ -204,8 +204,10 @@ def test_last_key_image_arrives_on_the_pose_test_not_on_eq8(mount):
                  switch_iterations=3, arrive_distance=0.01, arrive_angle=math.radians(0.5), arrive_iterations=3)
     states = [f.step(CURRENT, HEAD).state for _ in range(8)]
     assert NEAR.matches.count and states[1].t_norm > 0.01 and states[5].t_norm < 0.01
-    assert [s.status for s in states] == ["following"] * 7 + ["arrived"]  # eq. (8) held under T_eps 4 times
-    assert [s.below_threshold_count for s in states[4:]] == [0, 1, 2, 3]
+    # eq. (8) held under T_eps 4 times, no switch; the window mean of the last 3 is close at the
+    # 7th iteration (0.02, 0.004, 0.004 m: 0.0093 < 0.01), not before (0.02, 0.02, 0.004: 0.0147)
+    assert [s.status for s in states] == ["following"] * 6 + ["arrived"] * 2
+    assert [s.below_threshold_count for s in states[4:7]] == [0, 0, 3]
     after = f.step(CURRENT, HEAD)  # stays arrived, zero, whatever the camera sees
     assert after.state.status == "arrived" and not after.com_velocity.any() and not after.nu_c.any()
 

@@ -77,13 +77,23 @@ def test_switch_rule_rejects_bad_parameters():
             SwitchRule(**kw)
 
 
-def test_arrival_needs_distance_and_angle_for_consecutive_iterations():
+def _m(tx: float, ry: float = 0.0):
+    return np.array([tx, 0.0, 0.0]), np.array([0.0, ry, 0.0])
+
+
+def test_arrival_needs_the_window_mean_of_distance_and_angle():
     test = ArrivalTest(distance=0.02, angle=math.radians(1.0), iterations=3)
-    seq = [(0.01, 0.0), (0.01, 0.0), (0.03, 0.0),  # too far: restart
-           (0.01, 0.0), (0.01, math.radians(1.5)),  # turned: restart
-           (0.01, -0.01), (0.019, 0.01), (0.0, 0.0)]
-    out = [test.update(t, a) for t, a in seq]
-    assert out == [False] * 7 + [True]
-    assert not ArrivalTest().update(float("nan"), 0.0)
+    assert [test.update(*_m(0.01)) for _ in range(3)] == [False, False, True]  # full window, close
+    test.reset()
+    seq = [_m(0.01), _m(0.01), _m(0.07)]  # mean 0.03: too far
+    assert [test.update(*m) for m in seq] == [False, False, False] and test.count == 0
+    test.reset()
+    seq = [_m(0.01), _m(0.01, math.radians(3.5))]  # the mean rotation 1.75 deg: turned
+    assert [test.update(*m) for m in seq] == [False, False]
+    # a swaying camera: +-3 cm and +-1.5 deg about the key image, each sample out, the mean in
+    test = ArrivalTest(distance=0.02, angle=math.radians(1.0), iterations=4)
+    sway = [_m(0.03, math.radians(1.5)), _m(-0.03, math.radians(-1.5))] * 2
+    assert [test.update(*m) for m in sway] == [False, False, False, True]
+    assert not ArrivalTest().update(np.array([np.nan, 0, 0]), np.zeros(3))
     with pytest.raises(VmrtError):
         ArrivalTest(distance=-1.0)

@@ -44,7 +44,7 @@ from vmrt.plugin import Input, Output, Service, plugin
 
 from vmrt_plugins.memory_params import MemoryParams
 
-STAGES = ("idle", "localizing", "planning", "following", "recovering", "done")
+STAGES = ("idle", "localizing", "planning", "following", "arriving", "recovering", "done")
 
 
 class MissionParams(MemoryParams):
@@ -56,7 +56,8 @@ class MissionParams(MemoryParams):
     max_recoveries: int = Field(3, ge=0, le=100, description="relocalize-and-replan recoveries per goal")
     localize_attempts: int = Field(3, ge=1, le=100, description="tries before `not localized` fails the goal")
     retry_s: float = Field(1.0, gt=0, le=60, description="session s between localization tries")
-    settle_s: float = Field(1.5, ge=0, le=60, description="session s stopped before relocalizing (recovery)")
+    settle_s: float = Field(2.0, ge=0, le=60, description="session s the robot stands before relocalizing "
+                            "(recovery) and before the outcome is taken (arrival: the final error is the standing one)")
     service_timeout_s: float = Field(60.0, gt=0, le=3600, description="wall s to wait for the services to "
                                      "answer at all (they load the memory)")
     goal_timeout_s: float = Field(1800.0, gt=0, le=86400, description="session s a goal may take")
@@ -209,12 +210,15 @@ class Mission:
             self.publish_state(now)  # progress: key image k of N
         if st.status == "arrived":
             g.path_index, g.key_image = len(g.path) - 1, g.path[-1]
-            self._finish("arrived", self._arrival_text(), now)
+            # the servoing node stopped the robot; the outcome once it stands still (a walking
+            # robot steps in place before it stands), so that the final error is the standing one
+            self._wait(self.p.settle_s, "arrived", now)
+            self._set_stage("arriving", now)
         elif st.status == "lost":
             self._recover(f"servoing lost the key image {st.key_image} ({st.text or 'too few matches'})", now)
 
     def on_event(self, ev: m.Event, now: float) -> None:
-        if self.goal is None or self.stage in ("idle", "done"):
+        if self.goal is None or self.stage in ("idle", "arriving", "done"):
             return
         if ev.kind == "fall":
             self._recover(f"the robot fell ({ev.text})", now)
@@ -232,7 +236,10 @@ class Mission:
             self._finish("failed", f"not arrived after {self.p.goal_timeout_s:g} s", now)
         if self.wait_until is not None and now >= self.wait_until:
             self.wait_until = None
-            self._acquire(now, cause=self.waiting_for)
+            if self.waiting_for == "arrived":
+                self._finish("arrived", self._arrival_text(), now)
+            else:
+                self._acquire(now, cause=self.waiting_for)
         if now - self.last_state >= 1.0 / self.p.state_hz:
             self.publish_state(now)
 

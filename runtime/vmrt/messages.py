@@ -348,8 +348,8 @@ class GotoRequest(Message):
 class MissionState(Message):
     """The navigation mission (Algorithm 1): where it stands and how it ended.
 
-    ``stage``: ``idle`` | ``localizing`` | ``planning`` | ``following`` | ``recovering``
-    | ``done``. ``outcome`` is empty while running, else ``arrived`` or ``failed``
+    ``stage``: ``idle`` | ``localizing`` | ``planning`` | ``following`` | ``arriving`` (the
+    last key image reached: the robot settles) | ``recovering`` | ``done``. ``outcome`` is empty while running, else ``arrived`` or ``failed``
     (``text`` says why). ``distance_left_images`` counts key images still to reach;
     ``distance_left_cost`` is the eq. (1) cost of the rest of the path.
     """

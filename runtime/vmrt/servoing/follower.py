@@ -278,7 +278,7 @@ class PathFollower:
         self._iteration += 1
         last = self._index == len(self.path) - 1
         if last and self.params.arrival == "pose":
-            done = self._arrival.update(t_norm, angle)
+            done = self._arrival.update(*self._planar_error(inp.t, pose.theta_u, head_angles))
             count = self._arrival.count
         else:
             done = self._switch.update(epsilon)  # eq. (8), K consecutive iterations
@@ -295,6 +295,14 @@ class PathFollower:
         return FollowerOutput(nu_c, com, state)
 
     # ------------------------------------------------------------------ internals
+
+    def _planar_error(self, t: np.ndarray, theta_u: np.ndarray, head_angles) -> tuple[np.ndarray, np.ndarray]:
+        """What a planar motion can correct of the error to the key image, in the robot frame:
+        the key camera's offset on the floor plane (x, y) and the rotation about the vertical."""
+        R = self.mount.T_robot_camera(head_angles)[:3, :3]
+        t_r = R @ np.asarray(t, dtype=float)  # the key camera's centre, robot axes
+        w_r = R @ np.asarray(theta_u, dtype=float)  # axis-angle of R_a_b, robot axes (R w: the same rotation)
+        return np.array([t_r[0], t_r[1], 0.0]), np.array([0.0, 0.0, w_r[2]])
 
     def _matched_h0(self, inp1: LawInput, head_angles) -> float:
         """h0 of this subtask: params.h0, or with h0_match the ratio n(last command) / n(this one at h = 1)
