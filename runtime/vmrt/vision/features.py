@@ -144,9 +144,10 @@ class FeatureExtractor:
         orb_scale: float = 1.2,
         fast_threshold: int = 12,
     ) -> None:
-        if method not in METHODS:
+        if method not in BUILTIN_METHODS:
             raise VmrtError(
-                f"unknown feature method {method!r} (valid: {', '.join(sorted(METHODS))})"
+                f"FeatureExtractor: {method!r} is not a built-in method ({', '.join(BUILTIN_METHODS)}); "
+                "make_extractor builds the registered ones"
             )
         if max_features < 1:
             raise VmrtError(f"feature extractor {method}: max_features must be >= 1")
@@ -208,16 +209,40 @@ class FeatureExtractor:
         return Features(pts, np.ascontiguousarray(desc, dtype=dtype), self.method, (w, h))
 
 
-METHODS = ("gftt_orb", "gftt_sift", "orb")
+BUILTIN_METHODS = ("gftt_orb", "gftt_sift", "orb")
+
+#: method name -> factory(**params) of an extractor (an object with ``method`` and
+#: ``extract(image) -> Features``); a package adds one with :func:`register_feature_method`
+#: or the ``vmrt_feature_methods`` hook
+FEATURE_METHODS: dict[str, Callable[..., FeatureExtractor]] = {
+    m: (lambda method: lambda **params: FeatureExtractor(method, **params))(m) for m in BUILTIN_METHODS
+}
+
+
+def register_feature_method(name: str, factory: Callable[..., FeatureExtractor]) -> None:
+    """Make ``make_extractor(name, **params)`` return ``factory(**params)`` (the last one wins)."""
+    FEATURE_METHODS[name] = factory
+
+
+def available_methods() -> list[str]:
+    return list(FEATURE_METHODS)
+
+
+def check_method_name(name: str) -> None:
+    """VmrtError naming the valid feature methods if ``name`` is not one."""
+    if name not in FEATURE_METHODS:
+        raise VmrtError(f"unknown feature method {name!r} (valid: {', '.join(FEATURE_METHODS)})")
 
 
 def make_extractor(method: str = DEFAULT_METHOD, **params) -> FeatureExtractor:
-    """An extractor by name: ``gftt_orb`` (default), ``gftt_sift`` or ``orb``.
+    """An extractor by name: ``gftt_orb`` (default), ``gftt_sift``, ``orb`` or a registered one.
 
-    ``params`` are the keyword arguments of :class:`FeatureExtractor` (``max_features``,
-    ``quality_level``, ``min_distance``, ...). Unknown name -> VmrtError listing the valid ones.
+    ``params`` are the factory's keyword arguments (for the built-in ones those of
+    :class:`FeatureExtractor`: ``max_features``, ``quality_level``, ``min_distance``, ...).
+    Unknown name -> VmrtError listing the valid ones.
     """
-    return FeatureExtractor(method, **params)
+    check_method_name(method)
+    return FEATURE_METHODS[method](**params)
 
 
 @dataclass
