@@ -112,7 +112,7 @@ def settings(quick: bool, sift: bool) -> dict[str, dict]:
     for n in ((500, 1000) if quick else (300, 500, 1000)):
         out[f"detect {n}"] = {"max_features": n, "tracking": False}
     grid = [(1000, 21, 3, "")] if quick else [(n, w, 3, "") for n in (500, 1000) for w in (21, 11)]
-    grid += [(500, 11, 3, "ra"), (500, 11, 3, "ra cov")] if quick else [
+    grid += [] if quick else [
         (n, 11, 3, extra) for n in (500, 1000) for extra in ("ra", "ra cov")] + [
         (500, 15, 3, "ra cov"), (500, 11, 2, "ra cov"), (700, 11, 3, "ra cov")]
     for n, w, lv, extra in grid:
@@ -123,7 +123,8 @@ def settings(quick: bool, sift: bool) -> dict[str, dict]:
     if sift:
         out["sift detect"] = {"method": "gftt_sift", "tracking": False}
         out["sift track"] = {"method": "gftt_sift"}
-    return out
+    default = Params()
+    return {k: v for k, v in out.items() if k == "default" or Params(**v) != default}  # no row twice
 
 
 def run_sequence(frames, configs: dict[str, dict], key_ahead: int, repeats: int, stamp0: float = 0.0):
@@ -270,7 +271,7 @@ def main(argv: list[str] | None = None) -> int:
     a = ap.parse_args(argv)
     if a.threads:
         cv2.setNumThreads(a.threads)
-    n = a.frames or (36 if a.quick else 80)
+    n = a.frames or (30 if a.quick else 80)
     repeats = a.repeats or (1 if a.quick else 2)
     configs = settings(a.quick, a.sift)
     if a.only:
