@@ -1,9 +1,10 @@
 """The shipped sessions, run as a user runs them: `vmrt up configs/<x>.yaml` as a separate
-process (one process per node), recorded, then judged from the recording."""
+process (one process per node), recorded, then judged from the recording. The navigation
+configs (default, kinematic, ...) run in tests/test_navigation.py; every config passes
+`vmrt check` in tests/test_runtime_config.py."""
 
 from __future__ import annotations
 
-import math
 import os
 import signal
 import subprocess
@@ -13,7 +14,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from vmrt import messages as m
 from vmrt.recording.reader import Recording
 
 CONFIGS = Path(__file__).parent.parent / "configs"
@@ -68,17 +68,3 @@ def test_scripted_walk_with_every_node_as_a_process(tmp_path):
     assert xy[-1, 0] - xy[0, 0] > 0.5, f"walked {xy[-1] - xy[0]} m"
     for node in ("sim", "locomotion", "commander", "recorder"):
         assert f"{node}: running (pid" in out
-
-
-def test_kinematic_session_moves_the_base(tmp_path):
-    """configs/kinematic.yaml: the base moved holonomically by the scripted reference."""
-    rec_path = tmp_path / "kinematic.mcap"
-    code, out = vmrt_up(CONFIGS / "kinematic.yaml", "--duration", "12", "--record", str(rec_path), timeout=90)
-    assert_clean_exit(code, out)
-    rec = Recording(rec_path)
-    assert rate(stamps(rec, "camera/top/image")) == pytest.approx(10.0, rel=0.05)
-    xy = torso_xy(rec)
-    moved = float(np.hypot(*(xy[-1] - xy[0])))
-    assert moved > 0.5 and math.isfinite(moved)
-    cmds = [msg for _r, msg in rec.decoded(["cmd/base_velocity"])]
-    assert cmds and isinstance(cmds[0], m.VelocityCommand)

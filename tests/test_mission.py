@@ -220,7 +220,7 @@ def test_final_error_and_report(memory_dir, tmp_path):
     node = _node(memory_dir, robot, target="5", report_dir=str(tmp_path / "report"))
     node.advance(0.2)
     T = planar_pose(2.53, 0.04, np.radians(1.0), 0.5) @ OPTICAL  # 5 cm off key image 5, 1 degree
-    for i in range(5):
+    for _ in range(5):
         node.feed("camera_pose", m.Pose.from_matrix(T, stamp=node.now()))
         node.advance(0.3)
     _servo(node, "arrived", 1, [4, 5])

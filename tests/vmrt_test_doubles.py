@@ -2,7 +2,8 @@
 suite adds them with ``VMRT_PLUGINS`` (tests/conftest.py), so node processes find them too.
 
 - ``stubborn``: like the example ``ticker``, but ignores SIGTERM (the launcher's grace-period kill);
-- ``crasher``: publishes, then raises after ``after_s`` (restart policies).
+- ``crasher``: publishes, then raises after ``after_s`` (restart policies);
+- ``camera_cover``: passes camera images through, black during given intervals (a covered lens).
 """
 
 from __future__ import annotations
@@ -13,7 +14,7 @@ import time
 from pydantic import BaseModel
 
 from vmrt import messages as m
-from vmrt.plugin import Output, plugin
+from vmrt.plugin import Input, Output, plugin
 from vmrt_plugins.examples import TickerParams
 
 
@@ -41,3 +42,24 @@ def crasher(node, params: CrasherParams):
         node.send("out", m.Event(kind="tick", text="crasher"))
         if time.monotonic() - t0 > params.after_s:
             raise RuntimeError("crasher: crashing as asked")
+
+
+class CoverParams(BaseModel):
+    covered: list[tuple[float, float]] = []  # session-time intervals (s) during which the lens is covered
+
+
+@plugin(name="camera_cover",
+        inputs={"raw": Input("camera/raw", m.Image, queue=1)},
+        outputs={"image": Output("camera/top/image", m.Image)}, params=CoverParams)
+def camera_cover(node, params: CoverParams):
+    """Pass camera images through, black while the lens is 'covered' (fault injection)."""
+    import numpy as np
+
+    for ev in node.events():
+        if ev.kind != "input":
+            continue
+        img = ev.value
+        if any(a <= img.stamp < b for a, b in params.covered):
+            img = m.Image.from_array(np.zeros_like(img.array()), img.K_matrix(), frame_id=img.frame_id,
+                                     stamp=img.stamp)
+        node.send("image", img)

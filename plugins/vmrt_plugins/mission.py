@@ -31,9 +31,9 @@ from __future__ import annotations
 import json
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 from pydantic import Field
@@ -41,7 +41,6 @@ from pydantic import Field
 from vmrt import messages as m
 from vmrt.errors import VmrtError
 from vmrt.plugin import Input, Output, Service, plugin
-
 from vmrt_plugins.memory_params import MemoryParams
 
 STAGES = ("idle", "localizing", "planning", "following", "arriving", "recovering", "done")

@@ -31,7 +31,6 @@ from vmrt import messages as m
 from vmrt.errors import VmrtError
 from vmrt.plugin import Input, Output, PluginSpec, plugin
 from vmrt.servoing import IBVS, PBVS, FollowerParams
-
 from vmrt_plugins.memory_params import MemoryParams
 
 INPUTS = {

@@ -104,7 +104,8 @@ def ensure_memory(cfg: MemoryConfig, console=None) -> Path | None:
         have = (load_manifest(folder).get("meta") or {}).get("teach")
         if have == want:
             if console is not None:
-                console.print(f"[vmrt] visual memory {folder}: taught before, reused", markup=False)
+                console.print(f"[vmrt] visual memory {folder}: taught before, reused", markup=False,
+                              soft_wrap=True)
             return folder
         if not isinstance(have, dict):
             raise VmrtError(f"memory.path: {folder} holds a memory that was not taught from memory.teach "
@@ -115,7 +116,7 @@ def ensure_memory(cfg: MemoryConfig, console=None) -> Path | None:
     mem = teach_memory(folder, cfg.teach, console=console)
     if console is not None:
         console.print(f"[vmrt] visual memory {folder}: {len(mem)} key images (taught now; reused next time)",
-                      markup=False)
+                      markup=False, soft_wrap=True)
     return folder
 
 
