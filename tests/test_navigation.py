@@ -161,6 +161,13 @@ def test_main_job_teaches_once_then_walks_to_the_goal(tmp_path):
     assert first["final_position_error_m"] < 0.10 and first["final_heading_error_deg"] < 2.0, first
     assert_commands_bounded(rec, "cmd/com_velocity")
     assert "fall" not in [msg.kind for _r, msg in rec.decoded(["sim/events"])]
+    # the real nodes ran at their rates on the session clock: camera 10 Hz, walking control 100 Hz
+    for key, hz in (("camera/top/image", 10.0), ("joint_targets", 100.0)):
+        ts = np.array([msg.stamp for _r, msg in rec.decoded([key])])
+        assert (len(ts) - 1) / (ts[-1] - ts[0]) == pytest.approx(hz, rel=0.05), key
+    for node in ("sim", "perception", "localization", "planning", "servoing", "locomotion", "mission", "recorder"):
+        assert f"{node}: running (pid" in out1, node
+    assert "failed" not in out1 and "SIGKILL" not in out1
     (tmp_path / "second").mkdir()
     second, out2, _ = navigate(CONFIGS / "default.yaml", tmp_path / "second", f"memory.path={mem}",
                                "sim.params.start=[8.9, 4.1, 1.62]")
@@ -168,3 +175,28 @@ def test_main_job_teaches_once_then_walks_to_the_goal(tmp_path):
     assert second["outcome"] == "arrived"
     assert second["final_position_error_m"] < 0.10 and second["final_heading_error_deg"] < 2.0, second
     assert math.isfinite(second["duration_s"])
+
+
+def test_vmrt_goto_sends_goals_to_a_running_session(memory, tmp_path):
+    """A session whose mission waits for goals: `vmrt goto` prints the progress and exits 0
+    on arrival; an unknown place is refused at once with exit 1; the session goes on."""
+    ns = "gototest"
+    s = Session(CONFIGS / "kinematic.yaml", f"namespace={ns}", f"memory.path={memory}",
+                f"servoing.params.memory={memory}", "mission.params.target=null",
+                "mission.params.exit_on_outcome=false", "sim.params.start=[9.2, 4.0, 1.45]", "recording.enabled=false",
+                cwd=tmp_path)
+    try:
+        s.wait_for(r"mission: memory .* places", 120)
+        s.wait_for(r"\[vmrt\] perception: running", 60)
+        goto = subprocess.run([sys.executable, "-m", "vmrt", "goto", "one_turn:end", "-N", ns, "--timeout", "240"],
+                              capture_output=True, text=True, timeout=300)
+        assert goto.returncode == 0, goto.stdout + goto.stderr
+        assert "following: key image" in goto.stdout and "arrived" in goto.stdout
+        bad = subprocess.run([sys.executable, "-m", "vmrt", "goto", "kitchen", "-N", ns], capture_output=True,
+                             text=True, timeout=60)
+        assert bad.returncode == 1 and "no key image or place 'kitchen'" in bad.stdout, bad.stdout + bad.stderr
+        assert s.proc.poll() is None  # the session is still up
+    finally:
+        os.killpg(s.proc.pid, signal.SIGTERM)
+        code = s.finish(60)
+    assert code == 0, s.out[-3000:]

@@ -131,7 +131,8 @@ class Mission:
         self.goal = Goal(self.n_goals, str(target), tid, now)
         self.attempts = 0
         self._event("goal", f"goal {self.goal.goal_id}: {target} (key image {tid})", now)
-        self._acquire(now, cause=None)
+        self._set_stage("localizing", now)
+        self._wait(0.0, "start", now)  # localized and planned at the next tick: the request is answered now
         return m.Reply(ok=True, text=f"goal {self.goal.goal_id}: {target} -> key image {tid}",
                        data={"goal_id": self.goal.goal_id, "target_id": tid})
 

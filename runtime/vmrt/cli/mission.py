@@ -27,6 +27,7 @@ def goto(
     states: queue.SimpleQueue = queue.SimpleQueue()
     sub = bus.subscribe_raw(session, namespace, "mission/state", states.put)
     try:
+        _wait_for_mission(session, namespace)
         reply = call_service(session, bus.key(namespace, "mission/goto"), m.GotoRequest(target=target), timeout=10.0)
         goal = int(reply.data.get("goal_id", 0)) if isinstance(reply, m.Reply) else 0
         if not isinstance(reply, m.Reply) or not reply.ok:
@@ -38,6 +39,18 @@ def goto(
         sub.undeclare()
         session.close()
     raise typer.Exit(code)
+
+
+def _wait_for_mission(session, namespace: str, timeout: float = 30.0) -> None:
+    """Until the session's mission serves goals (a session just started is still joining)."""
+    from vmrt import bus
+
+    t_end = time.monotonic() + timeout
+    while not bus.service_available(session, namespace, "mission/goto", timeout=1.0):
+        if time.monotonic() > t_end:
+            raise VmrtError(f"no mission in session {namespace!r}: nothing serves mission/goto after {timeout:g} s "
+                            "(is a node with the mission plugin in its config?)")
+        time.sleep(0.2)
 
 
 def _follow(states: queue.SimpleQueue, goal: int, timeout: float | None) -> int:
