@@ -427,3 +427,28 @@ def test_replay_plugin_publishes_raw_and_waits_for_nodes(tmp_path):
     rec = Recording(path)
     ticks = [s for s in node.raw_sent if s.key.endswith("/example/ticks")]
     assert [(s.header, s.payload) for s in ticks] == [(r.header, r.payload) for r in rec.messages()]
+
+
+def test_the_committed_foxglove_layout_is_the_generated_one():
+    """configs/foxglove/navigation.json is what vmrt.recording.layout writes (regenerate it with
+    `python -m vmrt.recording.layout > configs/foxglove/navigation.json`), and names only
+    topics the live view and recordings carry."""
+    import json as _json
+
+    from vmrt.recording.layout import navigation_layout
+
+    committed = (Path(__file__).parent.parent / "configs" / "foxglove" / "navigation.json").read_text()
+    assert _json.loads(committed) == _json.loads(navigation_layout())
+    text = committed
+    for topic in ("/camera/top/image", "/perception/features/annotations", "/view/key_image", "/view/trajectory",
+                  "/view/memory/key_poses", "/cmd/com_velocity.vx", "/servo/state.epsilon_px", "/mission/state"):
+        assert topic in text, topic
+
+
+def test_view_gets_the_session_memory(tmp_path):
+    from vmrt.config import load_config
+
+    p = tmp_path / "v.yaml"
+    p.write_text("memory: {path: /tmp/some/memory}\nview: {enabled: true}\n")
+    view = load_config(p).node("view")
+    assert view.plugin == "live_view" and view.params == {"port": 8765, "memory": "/tmp/some/memory"}

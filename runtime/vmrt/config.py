@@ -165,8 +165,9 @@ class Config(_Strict):
         if self.recording.enabled and "recorder" not in names:
             self.nodes.append(NodeConfig(name="recorder", plugin="recorder", restart="never",
                                          params=self.recording.model_dump(exclude={"enabled"})))
-        if self.view.enabled and "view" not in names:
-            self.nodes.append(NodeConfig(name="view", plugin="live_view", params={"port": self.view.port}))
+        if self.view.enabled and "view" not in names:  # with the session's memory: key images and their poses
+            params = {"port": self.view.port, **({"memory": self.memory.path} if self.memory.path else {})}
+            self.nodes.append(NodeConfig(name="view", plugin="live_view", params=params))
         return self
 
     def enabled_nodes(self, host: str | None = None) -> list[NodeConfig]:
