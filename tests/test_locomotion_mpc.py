@@ -5,12 +5,14 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
 from vmrt.locomotion.gait import MpcGait
 from vmrt.locomotion.lipm import LipmPrediction, integrate_jerk
-from vmrt.locomotion.mpc import LEFT, RIGHT, MpcParams, convex_hull_halfplanes, foot_corners, rot2
+from vmrt.locomotion.mpc import LEFT, RIGHT, MpcParams, convex_hull_halfplanes, foot_corners
 from vmrt.locomotion.qp import available_backends, make_backend
 from vmrt.locomotion.swing import SwingFoot
+from vmrt.transforms import rot_z
 
 TOL = 1e-5
 
@@ -29,7 +31,7 @@ def test_lipm_prediction_matches_integration():
 
 
 def _inside(params: MpcParams, z, foot) -> bool:
-    d = rot2(foot[2]).T @ (np.asarray(z) - foot[:2])
+    d = rot_z(foot[2])[:2, :2].T @ (np.asarray(z) - foot[:2])
     return (params.zmp_x[0] - TOL <= d[0] <= params.zmp_x[1] + TOL
             and params.zmp_y[0] - TOL <= d[1] <= params.zmp_y[1] + TOL)
 
@@ -76,7 +78,7 @@ def _assert_reachable(g: MpcGait):
     for side, xy_yaw in steps:
         other = feet[-side]
         if other is not None:
-            d = rot2(other[2]).T @ (xy_yaw[:2] - other[:2])
+            d = rot_z(other[2])[:2, :2].T @ (xy_yaw[:2] - other[:2])
             ry = p.reach_y if side == LEFT else (-p.reach_y[1], -p.reach_y[0])
             assert p.reach_x[0] - TOL <= d[0] <= p.reach_x[1] + TOL, d
             assert ry[0] - TOL <= d[1] <= ry[1] + TOL, d
@@ -112,7 +114,7 @@ def test_velocity_tracking_and_stop():
     assert s.mode == "stand"
     assert np.linalg.norm(s.com_vel) < 0.01
     # feet side by side at the nominal spacing after stopping
-    d = rot2(g.feet[RIGHT][2]).T @ (g.feet[LEFT][:2] - g.feet[RIGHT][:2])
+    d = rot_z(g.feet[RIGHT][2])[:2, :2].T @ (g.feet[LEFT][:2] - g.feet[RIGHT][:2])
     assert abs(d[0]) < 1e-6 and abs(d[1] - g.params.feet_spacing) < 1e-6
 
 

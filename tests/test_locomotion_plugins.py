@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt import messages as m
 from vmrt.testing import MockNode
 from vmrt_plugins import walking_mpc, walking_placo

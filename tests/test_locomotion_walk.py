@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt_plugins import walking_mpc, walking_placo
 from vmrt_sim.walk import MujocoWalk
 

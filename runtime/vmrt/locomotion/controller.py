@@ -27,8 +27,10 @@ from typing import Protocol
 
 import numpy as np
 
-from vmrt.locomotion.gait import GaitSample
+from vmrt.locomotion.gait import GaitParams, GaitSample
 from vmrt.locomotion.ik import WholeBodyIK
+from vmrt.locomotion.mpc import MpcParams
+from vmrt.transforms import wrap_angle, yaw_of
 
 
 class Gait(Protocol):
@@ -52,8 +54,8 @@ class MeasuredState:
 class ControllerParams:
     """Controller settings (s, m)."""
 
-    dt: float = 0.01
-    com_height: float = 0.26
+    dt: float = GaitParams.dt
+    com_height: float = MpcParams.com_height  # the LIPM height of the gaits
     height_ramp: float = 0.5  # s to go from the standing CoM height to com_height
     reanchor: bool = True  # landed footsteps re-anchored on the measured feet
     reanchor_xy: float = 1.0  # fraction of the measured position error taken (0..1)
@@ -77,12 +79,7 @@ class WalkingController:
     urdf: str = ""
 
     def __post_init__(self) -> None:
-        self._est = None
-        self._measured_ok = False
-        self._poses: list[np.ndarray] = []
-        self._v_int = np.zeros(3)
-        self._last_ref: np.ndarray | None = None
-        self._steady_since = 0.0
+        self._est = None  # placo model of the measured joints, built on the first measurement
         if hasattr(self.gait, "on_landing"):
             self.gait.on_landing = self._measured_landing
         self.reset()
@@ -95,7 +92,6 @@ class WalkingController:
         self.gait.reset(left, right, com_xy=c0[:2])
         self._z0 = float(c0[2])
         self.t = 0.0
-        self.last: GaitSample | None = None
         self._measured_ok = False
         self._poses: list[np.ndarray] = []
         self._v_int = np.zeros(3)
@@ -123,13 +119,13 @@ class WalkingController:
         x, y, yaw = support_xyyaw
         c, s = np.cos(yaw), np.sin(yaw)
         dx, dy = T_sup_sw[0, 3], T_sup_sw[1, 3]
-        dyaw = np.arctan2(T_sup_sw[1, 0], T_sup_sw[0, 0])
+        dyaw = yaw_of(T_sup_sw)
         meas = np.array([x + c * dx - s * dy, y + s * dx + c * dy, yaw + dyaw])
         if planned is None:
             return meas
         p = self.params
         e = meas - planned
-        e[2] = np.arctan2(np.sin(e[2]), np.cos(e[2]))
+        e[2] = wrap_angle(e[2])
         return planned + np.array([p.reanchor_xy, p.reanchor_xy, p.reanchor_yaw]) * e
 
     def _velocity_feedback(self, v_ref: np.ndarray, m: MeasuredState | None) -> np.ndarray:
@@ -144,7 +140,7 @@ class WalkingController:
         if p.velocity_gain == 0.0 or m is None or m.T_world_trunk is None:
             return v_ref
         T = m.T_world_trunk
-        pose = np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])])
+        pose = np.array([T[0, 3], T[1, 3], yaw_of(T)])
         self._poses.append(pose)
         n = round(p.velocity_window / p.dt)
         if len(self._poses) > n:
@@ -158,7 +154,7 @@ class WalkingController:
         if moving and walking and steady and len(self._poses) == n:
             a, b = self._poses[0], self._poses[-1]
             dt = (n - 1) * p.dt
-            dyaw = float(np.arctan2(np.sin(b[2] - a[2]), np.cos(b[2] - a[2])))
+            dyaw = wrap_angle(b[2] - a[2])
             yaw_mid = a[2] + dyaw / 2
             c, s = np.cos(yaw_mid), np.sin(yaw_mid)
             d = (b[:2] - a[:2]) / dt
@@ -179,7 +175,6 @@ class WalkingController:
         self.gait.set_command(*v_cmd)
         s = self.gait.step()
         self.t += p.dt
-        self.last = s
         com = s.com.copy()
         a = min(self.t / p.height_ramp, 1.0) if p.height_ramp > 0 else 1.0
         com[2] = (1 - a) * self._z0 + a * p.com_height

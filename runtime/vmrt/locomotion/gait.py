@@ -19,7 +19,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vmrt.errors import VmrtError
-from vmrt.locomotion.lipm import integrate_jerk
+from vmrt.locomotion.lipm import integrate_jerk, zmp_of
 from vmrt.locomotion.mpc import (
     DS,
     LEFT,
@@ -31,9 +31,10 @@ from vmrt.locomotion.mpc import (
     WalkingMpc,
     convex_hull_halfplanes,
     foot_corners,
-    rot2,
 )
+from vmrt.locomotion.qp import DEFAULT_BACKEND
 from vmrt.locomotion.swing import SwingFoot
+from vmrt.transforms import rot_z, wrap_angle
 
 
 def clip_command(limits, vx: float, vy: float, wz: float) -> np.ndarray:
@@ -54,7 +55,7 @@ class GaitParams:
     n_ss: int = 3  # samples of single support (swing) per step
     n_start_ds: int = 3  # double-support samples before the first step
     foot_height: float = 0.02
-    feet_spacing: float = 0.12
+    feet_spacing: float = MpcParams.feet_spacing
     max_dyaw: float = 0.2  # max yaw of a foot relative to the previous one
     stop_after_steps: int = 2  # steps in place with a zero command before standing
     vx_limits: tuple[float, float] = (-0.08, 0.14)
@@ -81,8 +82,9 @@ def _side_name(side: int) -> str:
     return "left" if side == LEFT else "right"
 
 
-def _mean_angle(a: float, b: float) -> float:
-    return float(a + np.arctan2(np.sin(b - a), np.cos(b - a)) / 2.0)
+def mean_angle(a: float, b: float) -> float:
+    """The angle halfway from ``a`` to ``b`` the short way round (radians)."""
+    return float(a + wrap_angle(b - a) / 2.0)
 
 
 @dataclass
@@ -91,7 +93,7 @@ class MpcGait:
 
     params: GaitParams = field(default_factory=GaitParams)
     mpc_params: MpcParams = field(default_factory=MpcParams)
-    backend: str = "piqp"
+    backend: str = DEFAULT_BACKEND
 
     def __post_init__(self) -> None:
         p = self.params
@@ -125,7 +127,6 @@ class MpcGait:
         self.swing: SwingFoot | None = None
         self.zero_steps = 0
         self.stop_xy: np.ndarray | None = None
-        self.steps_taken = 0
         self.history_steps: list[tuple[int, np.ndarray]] = []
 
     def set_command(self, vx: float, vy: float, wz: float) -> None:
@@ -135,7 +136,7 @@ class MpcGait:
     @property
     def heading(self) -> float:
         """Robot heading: mean yaw of both feet (landed poses)."""
-        return _mean_angle(self.feet[LEFT][2], self.feet[RIGHT][2])
+        return mean_angle(self.feet[LEFT][2], self.feet[RIGHT][2])
 
     def _cmd_zero(self) -> bool:
         return bool(np.all(np.abs(self.cmd) < 1e-4))
@@ -147,9 +148,9 @@ class MpcGait:
 
     def _ds_zref(self) -> np.ndarray:
         c = self.mpc_params.zmp_center
-        return np.mean([f[:2] + rot2(f[2]) @ c for f in self.feet.values()], axis=0)
+        return np.mean([f[:2] + rot_z(f[2])[:2, :2] @ c for f in self.feet.values()], axis=0)
 
-    def _next_yaw(self, prev_yaw: float, side: int) -> float:
+    def _next_yaw(self, prev_yaw: float) -> float:
         """Yaw of a step after a step at ``prev_yaw``: the reference turn of one step period.
 
         Orientations are fixed before the QP (from the ``wz`` reference) so the ZMP and
@@ -192,12 +193,12 @@ class MpcGait:
                 yaw = float(f[2])
                 steps.append(Step(side, yaw, f[:2].copy()))
             else:  # a free footstep of the QP, its orientation fixed beforehand
-                yaw = self._next_yaw(yaw, side)
+                yaw = self._next_yaw(yaw)
                 steps.append(Step(side, yaw, None))
         v = np.zeros((N, 2))
         h = self.heading
         for j in range(N):
-            v[j] = rot2(h + self.cmd[2] * (j + 1) * mp.T) @ self.cmd[:2]
+            v[j] = rot_z(h + self.cmd[2] * (j + 1) * mp.T)[:2, :2] @ self.cmd[:2]
         plan = HorizonPlan(steps, ss, v, step_duration=p.n_step * mp.T)
         if (ss == DS).any():
             if self.mode == "stop":
@@ -268,7 +269,6 @@ class MpcGait:
             self.feet[self.swing_side] = landed
             self.swing.target = landed.copy()
             self.history_steps.append((self.swing_side, self.swing.target.copy()))
-            self.steps_taken += 1
             self.swing = None
         if self.k < p.n_step:
             return
@@ -286,7 +286,7 @@ class MpcGait:
         if self.zero_steps >= p.stop_after_steps:
             self.mode = "stop"
             sup = self.feet[self.support]
-            self.stop_xy = sup[:2] + rot2(sup[2]) @ np.array([0.0, -self.support * p.feet_spacing])
+            self.stop_xy = sup[:2] + rot_z(sup[2])[:2, :2] @ np.array([0.0, -self.support * p.feet_spacing])
 
     def _start(self) -> None:
         self.mode = "start"
@@ -333,9 +333,8 @@ class MpcGait:
             else:
                 tgt = self.swing.target
                 feet[self.swing_side] = np.array([tgt[0], tgt[1], 0.0, tgt[2]])
-        k = mp.com_height / mp.gravity
-        zmp = np.array([self.x_hat[0] - k * self.x_hat[2], self.y_hat[0] - k * self.y_hat[2]])
-        trunk_yaw = _mean_angle(feet[LEFT][3], feet[RIGHT][3])
+        zmp = np.array([zmp_of(self.x_hat, mp.com_height, mp.gravity), zmp_of(self.y_hat, mp.com_height, mp.gravity)])
+        trunk_yaw = mean_angle(feet[LEFT][3], feet[RIGHT][3])
         return GaitSample(
             t=self.t,
             com=np.array([self.x_hat[0], self.y_hat[0], mp.com_height]),

@@ -23,25 +23,7 @@ from pathlib import Path
 import numpy as np
 
 from vmrt.errors import VmrtError
-
-
-def T_from_xyz_yaw(x: float, y: float, z: float, yaw: float) -> np.ndarray:
-    """Homogeneous 4x4 transform of a pose (x, y, z) m with yaw rad about z."""
-    c, s = np.cos(yaw), np.sin(yaw)
-    T = np.eye(4)
-    T[:2, :2] = [[c, -s], [s, c]]
-    T[:3, 3] = (x, y, z)
-    return T
-
-
-def R_from_rpy(roll: float, pitch: float, yaw: float) -> np.ndarray:
-    """Rotation matrix R = Rz(yaw) Ry(pitch) Rx(roll)."""
-    cr, sr, cp, sp, cy, sy = (np.cos(roll), np.sin(roll), np.cos(pitch), np.sin(pitch),
-                              np.cos(yaw), np.sin(yaw))
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return Rz @ Ry @ Rx
+from vmrt.transforms import planar_pose, rot_xyz, yaw_of
 
 
 @dataclass
@@ -99,7 +81,7 @@ class WholeBodyIK:
         T_l = self.robot.get_T_world_frame("left_foot")
         T_r = self.robot.get_T_world_frame("right_foot")
         mid = (T_l[:3, 3] + T_r[:3, 3]) / 2
-        T_world_left = T_from_xyz_yaw(0.0, T_l[1, 3] - mid[1], 0.0, 0.0)
+        T_world_left = planar_pose(0.0, T_l[1, 3] - mid[1], 0.0)
         self.robot.set_T_world_frame("left_foot", T_world_left)
         self.robot.update_kinematics()
 
@@ -112,7 +94,7 @@ class WholeBodyIK:
         out = []
         for f in ("left_foot", "right_foot"):
             T = self.robot.get_T_world_frame(f)
-            out.append(np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])]))
+            out.append(np.array([T[0, 3], T[1, 3], yaw_of(T)]))
         return out[0], out[1]
 
     def com(self) -> np.ndarray:
@@ -122,10 +104,11 @@ class WholeBodyIK:
     def solve(self, left: np.ndarray, right: np.ndarray, com: np.ndarray, trunk_yaw: float,
               iterations: int = 1) -> dict[str, float]:
         """Joint angles for soles ``left``/``right`` = (x, y, z, yaw), CoM (3,), trunk yaw."""
-        self.left_task.T_world_frame = T_from_xyz_yaw(*left)
-        self.right_task.T_world_frame = T_from_xyz_yaw(*right)
+        (xl, yl, zl, yaw_l), (xr, yr, zr, yaw_r) = left, right
+        self.left_task.T_world_frame = planar_pose(xl, yl, yaw_l, zl)
+        self.right_task.T_world_frame = planar_pose(xr, yr, yaw_r, zr)
         self.com_task.target_world = np.asarray(com, float)
-        self.trunk_task.R_world_frame = R_from_rpy(0.0, self.params.trunk_pitch, trunk_yaw)
+        self.trunk_task.R_world_frame = rot_xyz(0.0, self.params.trunk_pitch, trunk_yaw)
         for _ in range(iterations):
             self.solver.solve(True)
             self.robot.update_kinematics()

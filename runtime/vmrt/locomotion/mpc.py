@@ -25,13 +25,14 @@ with ``C_dot_ref`` the reference velocity (vx, vy) rotated by the predicted head
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
 from vmrt.errors import VmrtError
-from vmrt.locomotion.lipm import LipmPrediction
-from vmrt.locomotion.qp import QPBackend, make_backend
+from vmrt.locomotion.lipm import GRAVITY, LipmPrediction
+from vmrt.locomotion.qp import DEFAULT_BACKEND, QPBackend, make_backend
+from vmrt.transforms import rot_z
 
 LEFT = 1
 RIGHT = -1
@@ -45,7 +46,7 @@ class MpcParams:
     T: float = 0.1  # sample period
     N: int = 16  # horizon length (samples)
     com_height: float = 0.26
-    gravity: float = 9.81
+    gravity: float = GRAVITY
     alpha: float = 10.0  # velocity tracking weight
     beta: float = 5.0  # ZMP-centering weight
     gamma: float = 1e-6  # jerk weight
@@ -111,13 +112,6 @@ class MpcSolution:
     com: np.ndarray
     com_vel: np.ndarray
     zmp: np.ndarray
-    free_steps: list[int] = field(default_factory=list)
-
-
-def rot2(theta: float) -> np.ndarray:
-    """2-D rotation matrix R(theta)."""
-    c, s = np.cos(theta), np.sin(theta)
-    return np.array([[c, -s], [s, c]])
 
 
 def convex_hull_halfplanes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -151,13 +145,13 @@ def convex_hull_halfplanes(points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def foot_corners(params: MpcParams, xy: np.ndarray, yaw: float) -> np.ndarray:
     """World corners (4, 2) of the ZMP box of a foot at ``xy``, ``yaw``."""
-    return np.asarray(xy) + params.foot_polygon() @ rot2(yaw).T
+    return np.asarray(xy) + params.foot_polygon() @ rot_z(yaw)[:2, :2].T
 
 
 class WalkingMpc:
     """Builds and solves the Herdt 2010 QP; stateless between calls (state lives in the gait)."""
 
-    def __init__(self, params: MpcParams | None = None, backend: str | QPBackend = "piqp"):
+    def __init__(self, params: MpcParams | None = None, backend: str | QPBackend = DEFAULT_BACKEND):
         self.params = params or MpcParams()
         p = self.params
         self.pred = LipmPrediction.build(p.T, p.N, p.com_height, p.gravity)
@@ -194,7 +188,7 @@ class WalkingMpc:
                 zc[j] = plan.ds_zref
                 continue
             st = plan.steps[s]
-            off = rot2(st.yaw) @ p.zmp_center
+            off = rot_z(st.yaw)[:2, :2] @ p.zmp_center  # R(theta_i) c
             if st.xy is None:
                 U[j, col[s]] = 1.0
                 zc[j] = off
@@ -293,23 +287,15 @@ class WalkingMpc:
 
     def solve(self, x_hat: np.ndarray, y_hat: np.ndarray, plan: HorizonPlan) -> MpcSolution:
         """One replan: the QP solution with predicted CoM, ZMP and all footstep positions."""
-        import time
-
         N, pr = self.params.N, self.pred
-        relax = 0.0
         for relax in (0.0, 0.01, 0.03, 0.1):  # infeasible (after a disturbance): widen the boxes
-            t0 = time.perf_counter()
             P, q, G, h_l, h_u, free = self.build(x_hat, y_hat, plan, relax)
-            t1 = time.perf_counter()
             try:
                 w = self.backend.solve(P, q, None, None, G, h_l, h_u)
-                t2 = time.perf_counter()
-                self.last_build_s, self.last_solve_s = t1 - t0, t2 - t1
                 break
             except VmrtError:
                 if relax == 0.1:
                     raise
-        self.last_relax = relax
         m = len(free)
         nv = N + m
         jx, fx = w[:N], w[N:nv]
@@ -327,4 +313,4 @@ class WalkingMpc:
         com = np.stack([pr.Pps @ xh + pr.Ppu @ jx, pr.Pps @ yh + pr.Ppu @ jy], axis=1)
         vel = np.stack([pr.Pvs @ xh + pr.Pvu @ jx, pr.Pvs @ yh + pr.Pvu @ jy], axis=1)
         zmp = np.stack([pr.Pzs @ xh + pr.Pzu @ jx, pr.Pzs @ yh + pr.Pzu @ jy], axis=1)
-        return MpcSolution(np.stack([jx, jy], axis=1), steps, com, vel, zmp, free)
+        return MpcSolution(np.stack([jx, jy], axis=1), steps, com, vel, zmp)

@@ -19,22 +19,24 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from vmrt.locomotion.gait import GaitSample, clip_command
+from vmrt.locomotion.gait import GaitParams, GaitSample, clip_command, mean_angle
+from vmrt.locomotion.mpc import MpcParams
+from vmrt.transforms import planar_pose, yaw_of
 
 
 @dataclass
 class PlacoGaitParams:
     """PlaCo walk settings (s, m, rad)."""
 
-    dt: float = 0.01
+    dt: float = GaitParams.dt
     single_support_duration: float = 0.35
     single_support_timesteps: int = 10
     double_support_ratio: float = 0.1
     startend_double_support_ratio: float = 1.5
     planned_timesteps: int = 48
-    com_height: float = 0.26
-    foot_height: float = 0.02
-    feet_spacing: float = 0.12
+    com_height: float = MpcParams.com_height
+    foot_height: float = GaitParams.foot_height
+    feet_spacing: float = MpcParams.feet_spacing
     trunk_pitch: float = 0.0
     foot_length: float = 0.14
     foot_width: float = 0.07
@@ -51,12 +53,8 @@ class PlacoGaitParams:
     wz_max: float = 0.5
 
 
-def _yaw(T: np.ndarray) -> float:
-    return float(np.arctan2(T[1, 0], T[0, 0]))
-
-
 def _xyzyaw(T: np.ndarray) -> np.ndarray:
-    return np.array([T[0, 3], T[1, 3], T[2, 3], _yaw(T)])
+    return np.array([T[0, 3], T[1, 3], T[2, 3], yaw_of(T)])
 
 
 @dataclass
@@ -103,10 +101,8 @@ class PlacoGait:
 
     def reset(self, left: np.ndarray, right: np.ndarray, com_xy: np.ndarray | None = None) -> None:
         """Standing on ``left``, ``right`` = (x, y, yaw); CoM above ``com_xy``."""
-        from vmrt.locomotion.ik import T_from_xyz_yaw
-
-        self.left = T_from_xyz_yaw(left[0], left[1], 0.0, left[2])
-        self.right = T_from_xyz_yaw(right[0], right[1], 0.0, right[2])
+        self.left = planar_pose(*left)
+        self.right = planar_pose(*right)
         mid = (self.left[:3, 3] + self.right[:3, 3]) / 2
         self.com_stand = np.array([*(com_xy if com_xy is not None else mid[:2]), self.params.com_height])
         self.trajectory = None
@@ -114,8 +110,6 @@ class PlacoGait:
         self.last_replan = 0.0
         self.zero_time = 0.0
         self.mode = "stand"
-        self.com_vel = np.zeros(3)
-        self._last_com = self.com_stand.copy()
 
     def set_command(self, vx: float, vy: float, wz: float) -> None:
         """Velocity reference (m/s, m/s, rad/s, robot frame), clipped to the limits."""
@@ -130,10 +124,9 @@ class PlacoGait:
 
         placo = self.placo
         self._configure_planner()
-        side = placo.HumanoidRobot_Side.left if (self.cmd[1] > 0 or (self.cmd[1] == 0 and self.cmd[2] >= 0)) \
-            else placo.HumanoidRobot_Side.right
-        # the side given is the first support foot in PlaCo's planner
-        side = placo.HumanoidRobot_Side.right if side == placo.HumanoidRobot_Side.left else placo.HumanoidRobot_Side.left
+        swing_left = self.cmd[1] > 0 or (self.cmd[1] == 0 and self.cmd[2] >= 0)
+        # PlaCo's planner takes the first support foot: the one opposite the first swing
+        side = placo.HumanoidRobot_Side.right if swing_left else placo.HumanoidRobot_Side.left
         t0 = time.perf_counter()
         footsteps = self.planner.plan(side, self.left, self.right)
         supports = placo.FootstepsPlanner.make_supports(footsteps, self.t, True, self.hp.has_double_support(), True)
@@ -172,15 +165,14 @@ class PlacoGait:
         self.mode = "walk"
         t = self.t
         com = np.array(tr.get_p_world_CoM(t))
-        self.com_vel = np.array(tr.get_v_world_CoM(t))
+        com_vel = np.array(tr.get_v_world_CoM(t))
         left = _xyzyaw(tr.get_T_world_left(t))
         right = _xyzyaw(tr.get_T_world_right(t))
         support = "both" if tr.support_is_both(t) else str(tr.support_side(t))
         support = "left" if support.endswith("left") else ("right" if support.endswith("right") else "both")
         R = tr.get_R_world_trunk(t)
         zmp = np.array(tr.get_p_world_ZMP(t, 0.0))[:2] if hasattr(tr, "get_p_world_ZMP") else com[:2]
-        self._last_com = com
-        return GaitSample(t, com, self.com_vel, zmp, left, right, support, _yaw(R), self.mode)
+        return GaitSample(t, com, com_vel, zmp, left, right, support, yaw_of(R), self.mode)
 
     def _hold_end(self) -> None:
         tr = self.trajectory
@@ -193,6 +185,5 @@ class PlacoGait:
 
     def _sample_static(self) -> GaitSample:
         left, right = _xyzyaw(self.left), _xyzyaw(self.right)
-        yaw = left[3] + np.arctan2(np.sin(right[3] - left[3]), np.cos(right[3] - left[3])) / 2
         return GaitSample(self.t, self.com_stand.copy(), np.zeros(3), self.com_stand[:2].copy(),
-                          left, right, "both", float(yaw), "stand")
+                          left, right, "both", mean_angle(left[3], right[3]), "stand")

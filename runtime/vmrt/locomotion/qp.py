@@ -106,7 +106,8 @@ class QpsolversBackend:
 
 
 #: name -> factory of a backend
-QP_BACKENDS: dict[str, Callable[[], QPBackend]] = {"piqp": PiqpBackend}
+QP_BACKENDS: dict[str, Callable[[], QPBackend]] = {PiqpBackend.name: PiqpBackend}
+DEFAULT_BACKEND = PiqpBackend.name  # the walking MPC's solver unless configured
 #: family prefix -> (factory of the member named after the colon, lister of the members installed)
 QP_FAMILIES: dict[str, tuple[Callable[[str], QPBackend], Callable[[], list[str]]]] = {}
 
