@@ -1,7 +1,7 @@
 """Localization benchmark: the paper's Algorithm 2 against ours, over growing memories.
 
 Run:  python tools/bench_localization.py [--sizes 90,500,5000] [--queries 40]
-          [--paper-queries-large 10] [--cache /tmp/vmrt_bench_localization]
+          [--paper-queries-large 10] [--cache DIR]
       python tools/bench_localization.py --quick    (90 and 200 key images, 8 queries; about a minute)
 
 The two procedures compared (``vs_baseline`` = ours / paper, median time per query at the
@@ -319,7 +319,9 @@ def main() -> None:
     ap.add_argument("--queries", type=int, default=None, help="default 40; quick 8")
     ap.add_argument("--paper-queries-large", type=int, default=10,
                     help="queries for the paper's procedure above 1,000 key images")
-    ap.add_argument("--cache", default="/tmp/vmrt_bench_localization")
+    ap.add_argument("--cache", default=str(Path(os.environ.get("VMRT_CACHE", Path.home() / ".cache" / "vmrt"))
+                                           / "bench_localization"),
+                    help="folder of the rendered memories and padding (default $VMRT_CACHE/bench_localization)")
     a = ap.parse_args()
     from vmrt.memory import LocalizerParams
     from vmrt.memory.retrieval import BowIndex
