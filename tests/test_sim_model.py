@@ -66,9 +66,9 @@ def test_hip_yaw_pitch_coupling_holds():
     d.actuator("LHipYawPitch").ctrl[0] = -0.3
     for _ in range(500):
         mujoco.mj_step(m, d)
-    l, r = d.joint("LHipYawPitch").qpos[0], d.joint("RHipYawPitch").qpos[0]
-    assert l < -0.2
-    assert abs(l - r) < 0.01
+    q_left, q_right = d.joint("LHipYawPitch").qpos[0], d.joint("RHipYawPitch").qpos[0]
+    assert q_left < -0.2
+    assert abs(q_left - q_right) < 0.01
 
 
 def test_mjcf_and_urdf_agree():

@@ -18,8 +18,8 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
-from typing import Mapping, Sequence
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
@@ -27,6 +27,7 @@ import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
 
 from vmrt.errors import VmrtError  # noqa: E402
+from vmrt.transforms import quat_from_matrix, rot_xyz, wrap_angle, yaw_of  # noqa: E402
 
 from .model import JOINT_NAMES, STAND_POSTURE  # noqa: E402
 from .params import SimParams  # noqa: E402
@@ -37,7 +38,6 @@ _P = SimParams()  # the library's defaults are the sim node's
 MODES = ("kinematic", "dynamic")
 CAMERA = "CameraTop"
 CAMERA_SITE = "CameraTop_optical_frame"
-R_MJCAM_OPTICAL = np.diag([1.0, -1.0, -1.0])  # MuJoCo camera (-z forward, y up) -> optical
 
 
 @dataclass(frozen=True)
@@ -57,17 +57,10 @@ class Sway:
     tau: float = 0.3  # s, ramp in/out of the sway when starting/stopping
 
 
-def _quat_yaw_roll_pitch(yaw: float, roll: float = 0.0, pitch: float = 0.0) -> np.ndarray:
-    """MuJoCo quaternion (w, x, y, z) of Rz(yaw) Ry(pitch) Rx(roll)."""
-    cy, sy = math.cos(yaw / 2), math.sin(yaw / 2)
-    cp, sp = math.cos(pitch / 2), math.sin(pitch / 2)
-    cr, sr = math.cos(roll / 2), math.sin(roll / 2)
-    return np.array([
-        cy * cp * cr + sy * sp * sr,
-        cy * cp * sr - sy * sp * cr,
-        cy * sp * cr + sy * cp * sr,
-        sy * cp * cr - cy * sp * sr,
-    ])
+def _mj_quat(roll: float, pitch: float, yaw: float) -> np.ndarray:
+    """MuJoCo quaternion (w, x, y, z; vmrt.transforms' are x, y, z, w) of Rz(yaw) Ry(pitch) Rx(roll)."""
+    x, y, z, w = quat_from_matrix(rot_xyz(roll, pitch, yaw))
+    return np.array([w, x, y, z])
 
 
 def integrate_body_twist(x: float, y: float, yaw: float, vx: float, vy: float, wz: float,
@@ -83,8 +76,7 @@ def integrate_body_twist(x: float, y: float, yaw: float, vx: float, vy: float, w
         a, b = math.sin(th) / wz, (1.0 - math.cos(th)) / wz
     lx, ly = a * vx - b * vy, b * vx + a * vy
     c, s = math.cos(yaw), math.sin(yaw)
-    yaw2 = math.atan2(math.sin(yaw + th), math.cos(yaw + th))
-    return x + c * lx - s * ly, y + s * lx + c * ly, yaw2
+    return x + c * lx - s * ly, y + s * lx + c * ly, wrap_angle(yaw + th)
 
 
 class Simulation:
@@ -141,11 +133,13 @@ class Simulation:
     def reset(self, x: float | None = None, y: float | None = None, yaw: float | None = None) -> None:
         """Put the robot standing at (x, y, yaw) (default: the world's start), at rest."""
         sx, sy, syaw = self.world.start
-        x, y, yaw = (sx if x is None else float(x)), (sy if y is None else float(y)), (syaw if yaw is None else float(yaw))
+        x = sx if x is None else float(x)
+        y = sy if y is None else float(y)
+        yaw = syaw if yaw is None else float(yaw)
         m, d = self.model, self.data
         mujoco.mj_resetDataKeyframe(m, d, self._key_home)
         d.qpos[0:2] = x, y
-        d.qpos[3:7] = _quat_yaw_roll_pitch(yaw)
+        d.qpos[3:7] = _mj_quat(0.0, 0.0, yaw)
         self._targets = self._stand.copy()
         d.ctrl[self._act_id] = self._targets[self._act_joint]
         self._base = (x, y, yaw)
@@ -168,7 +162,7 @@ class Simulation:
         if self.mode == "kinematic":
             return self._base
         T = self.T_world_torso()
-        return float(T[0, 3]), float(T[1, 3]), math.atan2(T[1, 0], T[0, 0])
+        return float(T[0, 3]), float(T[1, 3]), yaw_of(T)
 
     def set_base_velocity(self, vx: float, vy: float, wz: float) -> None:
         """Kinematic mode: body-frame holonomic velocity (m/s, m/s, rad/s). Ignored in dynamic mode."""
@@ -196,9 +190,6 @@ class Simulation:
         t[self._index["RHipYawPitch"]] = t[self._index["LHipYawPitch"]]
         self._targets = np.clip(t, self._lo, self._hi)
         self._dirty = True
-
-    def joint_targets(self) -> np.ndarray:
-        return self._targets.copy()
 
     # ------------------------------------------------------------------ stepping
     def step(self, dt: float | None = None) -> None:
@@ -242,7 +233,7 @@ class Simulation:
         d.qpos[0] = x - sn * ly
         d.qpos[1] = y + c * ly
         d.qpos[2] = self._z_stand + dz
-        d.qpos[3:7] = _quat_yaw_roll_pitch(yaw + dyaw, roll)
+        d.qpos[3:7] = _mj_quat(roll, 0.0, yaw + dyaw)
         q = self._targets.copy()
         q[self._leg] = self._stand[self._leg]
         d.qpos[self._qadr] = q

@@ -18,6 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from vmrt.locomotion.controller import MeasuredState, WalkingController
+from vmrt.transforms import yaw_of
 
 
 @dataclass
@@ -92,7 +93,7 @@ class MujocoWalk:
             if k % log_every == 0 or k == ticks - 1:
                 T = self.T_world_trunk()
                 log.t.append(float(d.time))
-                log.pose.append(np.array([T[0, 3], T[1, 3], np.arctan2(T[1, 0], T[0, 0])]))
+                log.pose.append(np.array([T[0, 3], T[1, 3], yaw_of(T)]))
             if self.fallen():
                 log.fell_at = float(d.time)
                 break

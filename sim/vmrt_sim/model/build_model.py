@@ -25,6 +25,8 @@ from xml.sax.saxutils import quoteattr
 
 import numpy as np
 
+from vmrt.transforms import R_BODY_OPTICAL, exp_so3, quat_from_matrix, rot_y, yaw_of
+
 HERE = Path(__file__).resolve().parent
 
 # Actuation settings that made this model stand and walk with PlaCo (nao-model-facts.md).
@@ -95,43 +97,21 @@ class Frame:
     R: tuple[tuple[float, ...], ...] = ((1, 0, 0), (0, 1, 0), (0, 0, 1))
 
 
-def _Ry(t: float) -> np.ndarray:
-    c, s = math.cos(t), math.sin(t)
-    return np.array([[c, 0, s], [0, 1, 0], [-s, 0, c]])
-
-
-def _rpy_to_R(r: float, p: float, y: float) -> np.ndarray:
-    cr, sr, cp, sp, cy, sy = math.cos(r), math.sin(r), math.cos(p), math.sin(p), math.cos(y), math.sin(y)
-    Rz = np.array([[cy, -sy, 0], [sy, cy, 0], [0, 0, 1]])
-    Ry = np.array([[cp, 0, sp], [0, 1, 0], [-sp, 0, cp]])
-    Rx = np.array([[1, 0, 0], [0, cr, -sr], [0, sr, cr]])
-    return Rz @ Ry @ Rx
-
-
 def _R_to_rpy(R: np.ndarray) -> tuple[float, float, float]:
     p = math.asin(max(-1.0, min(1.0, -R[2, 0])))
     if abs(R[2, 0]) < 0.999999:
         r = math.atan2(R[2, 1], R[2, 2])
-        y = math.atan2(R[1, 0], R[0, 0])
+        y = yaw_of(R)
     else:
         r = math.atan2(-R[1, 2], R[1, 1])
         y = 0.0
     return r, p, y
 
 
-def _R_to_quat(R: np.ndarray) -> tuple[float, float, float, float]:
-    """Rotation matrix -> unit quaternion (w, x, y, z)."""
-    w = math.sqrt(max(0.0, 1 + R[0, 0] + R[1, 1] + R[2, 2])) / 2
-    x = math.copysign(math.sqrt(max(0.0, 1 + R[0, 0] - R[1, 1] - R[2, 2])) / 2, R[2, 1] - R[1, 2])
-    y = math.copysign(math.sqrt(max(0.0, 1 - R[0, 0] + R[1, 1] - R[2, 2])) / 2, R[0, 2] - R[2, 0])
-    z = math.copysign(math.sqrt(max(0.0, 1 - R[0, 0] - R[1, 1] + R[2, 2])) / 2, R[1, 0] - R[0, 1])
-    n = math.sqrt(w * w + x * x + y * y + z * z)
-    return (w / n, x / n, y / n, z / n)
-
-
-# R_cameraTop_optical: the optical frame (z forward, x right, y down) in the camera frame
-# (x forward, y left, z up): rpy (-pi/2, 0, -pi/2).
-R_CAMERA_OPTICAL = _rpy_to_R(-math.pi / 2, 0.0, -math.pi / 2)
+def _mj_quat(R: np.ndarray) -> tuple[float, float, float, float]:
+    """MuJoCo's unit quaternion (w, x, y, z) of a rotation matrix (vmrt.transforms': x, y, z, w)."""
+    x, y, z, w = quat_from_matrix(R)
+    return (w, x, y, z)
 
 
 def nao_description() -> tuple[list[Link], list[Frame]]:
@@ -275,19 +255,21 @@ def nao_description() -> tuple[list[Link], list[Frame]]:
             ),
         ]
 
-    R_head_camera = _Ry(CAMERA_TOP_PITCH)
+    R_head_camera = rot_y(CAMERA_TOP_PITCH)
+    # the optical frame (z forward, x right, y down) in the camera frame (x forward, y left, z up)
+    R_head_optical = R_head_camera @ R_BODY_OPTICAL
     frames = [
         Frame("trunk", "torso", (0, 0, 0)),
         Frame("left_foot", "LFoot", (0, 0, -SOLE_DROP)),
         Frame("right_foot", "RFoot", (0, 0, -SOLE_DROP)),
         Frame("CameraTop_frame", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera))),
-        Frame("CameraTop_optical_frame", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera @ R_CAMERA_OPTICAL))),
+        Frame("CameraTop_optical_frame", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_optical))),
         # the frames PlaCo's HumanoidRobot measures at load (leg spacing: trunk -> hip yaw;
         # head: pan -> tilt -> camera), under the names it looks for
         Frame("left_hip_yaw", "LPelvis", (0, 0, 0)),
         Frame("head_base", "Neck", (0, 0, 0)),
         Frame("head_pitch", "Head", (0, 0, 0)),
-        Frame("camera", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_camera @ R_CAMERA_OPTICAL))),
+        Frame("camera", "Head", CAMERA_TOP_POS, tuple(map(tuple, R_head_optical))),
     ]
     return links, frames
 
@@ -348,9 +330,7 @@ def stand_height(links: list[Link]) -> float:
         p = p + R @ np.array(lk.origin)
         j = lk.joint
         axis = np.array(j.axis) / np.linalg.norm(j.axis)
-        q = STAND_POSTURE[j.name]
-        K = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
-        R = R @ (np.eye(3) + math.sin(q) * K + (1 - math.cos(q)) * K @ K)
+        R = R @ exp_so3(STAND_POSTURE[j.name] * axis)
     p = p + R @ np.array([0, 0, -SOLE_DROP])
     return float(-p[2])
 
@@ -402,7 +382,8 @@ def write_mjcf(links: list[Link], frames: list[Frame]) -> str:
         else:
             name = ""
         if g.kind == "capsule":
-            return f'{ind}<geom{name} class="{cls}" type="capsule" size="{_f(*g.size)}" fromto="{_f(*g.a, *g.b)}"{mat}/>'
+            return (f'{ind}<geom{name} class="{cls}" type="capsule" size="{_f(*g.size)}" '
+                    f'fromto="{_f(*g.a, *g.b)}"{mat}/>')
         return f'{ind}<geom{name} class="{cls}" type="{g.kind}" size="{_f(*g.size)}" pos="{_f(*g.pos)}"{mat}/>'
 
     current = [""]
@@ -430,7 +411,7 @@ def write_mjcf(links: list[Link], frames: list[Frame]) -> str:
                     f'{ind}  <camera name="CameraTop" pos="{_f(*fr.xyz)}" xyaxes="{_f(*xa, *ya)}" '
                     f'fovy="{CAMERA_FOVY_DEG}" resolution="{CAMERA_WIDTH} {CAMERA_HEIGHT}"/>'
                 )
-            w(f'{ind}  <site name="{fr.name}" pos="{_f(*fr.xyz)}" quat="{_f(*_R_to_quat(R))}"/>')
+            w(f'{ind}  <site name="{fr.name}" pos="{_f(*fr.xyz)}" quat="{_f(*_mj_quat(R))}"/>')
         for ch in children.get(lk.name, []):
             body(ch, depth + 1)
             current[0] = lk.name
@@ -508,7 +489,8 @@ def write_urdf(links: list[Link], frames: list[Frame]) -> str:
             w(f'    <parent link="{lk.parent}"/><child link="{lk.name}"/>')
             w(f'    <origin xyz="{_f(*lk.origin)}" rpy="0 0 0"/>')
             w(f'    <axis xyz="{_f(*j.axis)}"/>')
-            w(f'    <limit lower="{j.lower:.6g}" upper="{j.upper:.6g}" effort="{j.effort:.6g}" velocity="{j.velocity:.6g}"/>')
+            w(f'    <limit lower="{j.lower:.6g}" upper="{j.upper:.6g}" effort="{j.effort:.6g}" '
+              f'velocity="{j.velocity:.6g}"/>')
             w("  </joint>")
     for fr in frames:
         w(f"  <link name={quoteattr(fr.name)}/>")

@@ -382,7 +382,7 @@
   <link name="CameraTop_optical_frame"/>
   <joint name="CameraTop_optical_frame_fixed" type="fixed">
     <parent link="Head"/><child link="CameraTop_optical_frame"/>
-    <origin xyz="0.05871 0 0.06364" rpy="-1.5917 1.27966e-18 -1.5708"/>
+    <origin xyz="0.05871 0 0.06364" rpy="-1.5917 -0 -1.5708"/>
   </joint>
   <link name="left_hip_yaw"/>
   <joint name="left_hip_yaw_fixed" type="fixed">
@@ -402,6 +402,6 @@
   <link name="camera"/>
   <joint name="camera_fixed" type="fixed">
     <parent link="Head"/><child link="camera"/>
-    <origin xyz="0.05871 0 0.06364" rpy="-1.5917 1.27966e-18 -1.5708"/>
+    <origin xyz="0.05871 0 0.06364" rpy="-1.5917 -0 -1.5708"/>
   </joint>
 </robot>
