@@ -191,7 +191,29 @@ def test_params():
     assert spec.outputs["features"].key == "perception/features" and spec.outputs["features"].type is m.Features
     with pytest.raises(ValueError, match="min_tracks"):
         Params(max_features=100, min_tracks=200)
-    with pytest.raises(ValueError):
-        Params(method="orb")
+    with pytest.raises(ValueError, match="'orb' cannot be tracked"):
+        Params(method="orb")  # a built-in method that does not describe given points
+    with pytest.raises(ValueError, match="unknown feature method 'surf'.*valid: gftt_orb"):
+        Params(method="surf")
+    assert Params(method="gftt_sift").method == "gftt_sift"
     for name, field in Params.model_fields.items():
         assert field.description, name
+
+
+def test_method_is_checked_against_the_feature_registry():
+    from vmrt.vision.features import FEATURE_METHODS, FeatureExtractor, register_feature_method
+
+    class OwnKeypointsOnly:  # an extractor with only the registry's minimum: method, extract
+        method = "own_keypoints"
+
+        def extract(self, image):
+            raise NotImplementedError
+
+    register_feature_method("gftt_orb_dense", lambda **kw: FeatureExtractor("gftt_orb", min_distance=4.0, **kw))
+    register_feature_method("own_keypoints", lambda **kw: OwnKeypointsOnly())
+    try:
+        assert Params(method="gftt_orb_dense").method == "gftt_orb_dense"
+        with pytest.raises(ValueError, match="'own_keypoints' cannot be tracked"):
+            Params(method="own_keypoints")
+    finally:
+        del FEATURE_METHODS["gftt_orb_dense"], FEATURE_METHODS["own_keypoints"]

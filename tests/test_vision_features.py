@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
 from vmrt.vision import DEFAULT_METHOD, FeatureCache, Features, load_features, make_extractor
 from vmrt.vision.synthetic import textured_image
@@ -82,3 +83,38 @@ def test_save_load_roundtrip_and_corrupt_file(image, tmp_path):
         load_features(tmp_path / "missing.npz")
     with pytest.raises(VmrtError, match="do not match"):
         Features(np.zeros((3, 2), np.float32), np.zeros((2, 32), np.uint8), "orb", (640, 480))
+
+
+def test_detect_corners_limit_and_mask(image):
+    ex = make_extractor()
+    full = ex.detect_corners(image)
+    assert 0 < len(full) <= 300 and full.dtype == np.float32
+    assert np.array_equal(ex.detect_corners(image, max_corners=40), full[:40])  # strongest first
+    assert ex.detect_corners(image, max_corners=0).shape == (0, 2)  # not OpenCV's "no limit"
+    mask = np.zeros(image.shape, np.uint8)
+    mask[:, :320] = 255
+    left = ex.detect_corners(image, mask=mask)
+    assert len(left) > 0 and (left[:, 0] < 320 + 3).all()  # whole-pixel corners in the mask, then refined
+
+
+def test_refine_corners_lands_on_the_corner():
+    from vmrt.vision.features import refine_corners
+
+    img = np.zeros((200, 200), np.uint8)
+    img[100:, 100:] = 255  # one corner, between pixels 99 and 100: at (99.5, 99.5)
+    pts = np.array([[101.0, 98.0], [98.5, 101.5]])
+    q = refine_corners(img, pts)
+    assert q.dtype == np.float32 and q.shape == (2, 2)
+    assert np.abs(q - 99.5).max() < 0.1
+    assert np.array_equal(pts, [[101.0, 98.0], [98.5, 101.5]])  # the input is left as it was
+    assert refine_corners(img, np.zeros((0, 2))).shape == (0, 2)
+
+
+def test_extract_describes_its_corners_with_describe(image):
+    for method in ("gftt_orb", "gftt_sift"):
+        ex = make_extractor(method)
+        f = ex.extract(image)
+        corners = ex.detect_corners(image)
+        idx, desc = ex.describe(image, corners)
+        assert np.array_equal(f.keypoints, corners[idx]) and np.array_equal(f.descriptors, desc)
+        assert ex.describes_points

@@ -78,11 +78,10 @@ def test_a_frame_of_another_size_restarts_tracking(image):
 
 def test_tracks_stay_describable_inside_the_extractor_margin(image):
     from vmrt.vision import make_extractor
-    from vmrt.vision.tracking import describe_points
 
     ex = make_extractor(max_features=400)
     tr = PointTracker(ex)
-    assert tr.margin == 31 and tr.subpixel
+    assert tr.margin == ex.margin == 31 and tr.detector is ex and tr.max_corners == 400
     tracks = [tr.start(image)]
     for k in range(1, 6):  # drift right: points reach the border margin and end there
         tracks.append(tr.update(_shift(image, 6.0 * k, 0.0)))
@@ -90,38 +89,39 @@ def test_tracks_stay_describable_inside_the_extractor_margin(image):
         assert 0 < t.count <= 400
         assert (t.pts >= 31).all() and (t.pts[:, 0] <= 639 - 31).all() and (t.pts[:, 1] <= 479 - 31).all()
     last = _shift(image, 30.0, 0.0)
-    idx, desc = describe_points(ex, last, tracks[-1].pts)
+    idx, desc = ex.describe(last, tracks[-1].pts)
     assert len(idx) == tracks[-1].count and desc.shape == (tracks[-1].count, 32) and desc.dtype == np.uint8
     assert not np.isin(tracks[0].ids, tracks[-1].ids).all()  # some tracks ended at the margin
 
 
 @pytest.mark.parametrize("method,dim,dtype", [("gftt_orb", 32, np.uint8), ("gftt_sift", 128, np.float32)])
-def test_describe_points_computes_what_extract_computes(image, method, dim, dtype):
+def test_describe_computes_what_extract_computes(image, method, dim, dtype):
     from vmrt.vision import make_extractor
-    from vmrt.vision.tracking import describe_points
 
     ex = make_extractor(method)
     f = ex.extract(image)
-    idx, desc = describe_points(ex, image, f.keypoints)
+    idx, desc = ex.describe(image, f.keypoints)
     assert np.array_equal(idx, np.arange(len(f))) and desc.dtype == dtype and desc.shape == (len(f), dim)
     assert np.array_equal(desc, f.descriptors)  # the same descriptors at the same points
 
 
-def test_describe_points_drops_border_points_and_says_which():
+def test_describe_drops_border_points_and_says_which():
     from vmrt.vision import make_extractor
-    from vmrt.vision.tracking import describe_points
 
     img = textured_image(np.random.default_rng(5))
     ex = make_extractor()
+    assert ex.margin == 31 and make_extractor("gftt_sift").margin == 0
     pts = np.array([[5.0, 5.0], [320.5, 240.25], [630.0, 100.0], [100.0, 200.0], [50.0, 470.0]], np.float32)
-    idx, desc = describe_points(ex, img, pts)
+    idx, desc = ex.describe(img, pts)
     assert idx.tolist() == [1, 3] and desc.shape == (2, 32)
-    ref_idx, ref = describe_points(ex, img, pts[[1, 3]])
+    ref_idx, ref = ex.describe(img, pts[[1, 3]])
     assert np.array_equal(desc, ref)
-    idx, desc = describe_points(ex, img, np.zeros((0, 2), np.float32))
+    idx, desc = ex.describe(img, np.zeros((0, 2), np.float32))
     assert idx.shape == (0,) and desc.shape == (0, 32)
+    orb = make_extractor("orb")
+    assert not orb.describes_points and ex.describes_points
     with pytest.raises(VmrtError, match="orb"):
-        describe_points(make_extractor("orb"), img, pts)
+        orb.describe(img, pts)
 
 
 def test_start_detects_the_corners_the_extractor_finds(image):
@@ -180,11 +180,9 @@ def _zoom(img, s, dx=0.0):
 
 def _refined(img, pts):
     """Where detection's sub-pixel refinement puts the corner nearest to each point."""
-    from vmrt.vision.features import _SUBPIX_CRITERIA
+    from vmrt.vision.features import refine_corners
 
-    q = np.ascontiguousarray(pts, dtype=np.float32).reshape(-1, 1, 2).copy()
-    cv2.cornerSubPix(img, q, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
-    return q.reshape(-1, 2)
+    return refine_corners(img, pts)
 
 
 def test_reanchored_tracks_stay_on_their_corners(image):

@@ -19,24 +19,25 @@ With ``tracking: false`` corners are detected in every frame, with fresh ids, ``
 all False. The defaults come from ``tools/bench_perception.py``.
 
 A bad image (unknown encoding, empty, fewer bytes than its size says, too small) is
-skipped and logged once per kind; no input stops the node.
+skipped and logged once per kind; no input stops the node. Ports and parameters:
+docs/vision.md, "The perception plugin".
 """
 
 from __future__ import annotations
 
 import collections
 import time
-from typing import Literal
 
-from pydantic import BaseModel, Field, model_validator
+from pydantic import BaseModel, Field, field_validator, model_validator
 
 from vmrt import messages as m
 from vmrt.plugin import Input, Output, plugin
+from vmrt.vision.features import DEFAULT_METHOD
 
 
 class Params(BaseModel):
-    method: Literal["gftt_orb", "gftt_sift"] = Field(
-        "gftt_orb", description="descriptor of the visual memory's key images (the vision core's DEFAULT_METHOD)")
+    method: str = Field(DEFAULT_METHOD, description="feature method of the visual memory's key images: one that "
+                        "detects corners and describes given points (gftt_orb, gftt_sift or a registered one)")
     max_features: int = Field(500, ge=1, le=5000, description="most points per image (corners detected, tracks "
                               "alive); against 300-corner key images 1000 matched no better than 500")
     tracking: bool = Field(True, description="follow points with LK (stable ids); false: detect in every frame")
@@ -49,6 +50,23 @@ class Params(BaseModel):
     fb_threshold_px: float = Field(1.0, gt=0, description="largest forward-backward error of a kept track, px")
     reanchor_px: float = Field(1.0, ge=0, description="move each track onto its corner every frame (no LK drift) "
                                "and end it if that moves it further than this, px; 0: pure LK")
+
+    @field_validator("method")
+    @classmethod
+    def _trackable(cls, v: str) -> str:
+        from vmrt.errors import VmrtError
+        from vmrt.vision.features import CORNER_METHODS, check_method_name, make_extractor
+
+        try:  # a typo or an untrackable method is caught by `vmrt check`, not by a crash-looping node
+            check_method_name(v)
+            describes_points = getattr(make_extractor(v), "describes_points", False)
+        except VmrtError as e:
+            raise ValueError(str(e)) from None
+        if not describes_points:
+            raise ValueError(f"feature method {v!r} cannot be tracked: perception describes the corners it tracks "
+                             f"where they are, and {v!r} describes only keypoints it detects itself "
+                             f"(use {' or '.join(CORNER_METHODS)})")
+        return v
 
     @model_validator(mode="after")
     def _min_tracks_fits(self) -> Params:
@@ -113,7 +131,6 @@ class Perception:
         import cv2
 
         from vmrt.errors import VmrtError
-        from vmrt.vision.tracking import describe_points
 
         t0 = time.perf_counter()
         gray = self.gray(img)
@@ -123,7 +140,7 @@ class Perception:
         try:
             tracks = self.tracker.update(gray) if self.params.tracking else self.tracker.start(gray)
             t2 = time.perf_counter()
-            idx, desc = describe_points(self.extractor, gray, tracks.pts)
+            idx, desc = self.extractor.describe(gray, tracks.pts)
         except (VmrtError, cv2.error) as e:  # not expected on a good image; never fatal
             self._bad("failed", f"{type(e).__name__}: {e}".splitlines()[0])
             return None

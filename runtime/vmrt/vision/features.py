@@ -11,6 +11,10 @@ SURF descriptor to each. SURF is not in the OpenCV wheels, so the extractors off
 ``orb``
     ORB's own oriented FAST detector over an image pyramid + ORB descriptors.
 
+The two ``gftt_*`` methods (``CORNER_METHODS``) also describe points they did not detect
+(:meth:`FeatureExtractor.describe`, what a tracker needs for its tracks); ``orb`` only
+describes its own multi-scale keypoints.
+
 All three are tuned for 640 x 480 images (at most 300 points by default: enough for
 the paper's mu > 8 with margin, and one key-image comparison stays within 3 ms). Pixel
 coordinates are float, x right, y down, origin at the centre of the top-left pixel.
@@ -32,6 +36,8 @@ import numpy as np
 from vmrt.errors import VmrtError
 
 DEFAULT_METHOD = "gftt_orb"
+CORNER_METHODS = ("gftt_orb", "gftt_sift")  # Shi-Tomasi corners + a descriptor computed at given points
+BUILTIN_METHODS = (*CORNER_METHODS, "orb")
 _SUBPIX_CRITERIA = (cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 10, 0.03)
 
 
@@ -114,6 +120,16 @@ def to_gray(image: np.ndarray, where: str = "image") -> np.ndarray:
     return np.ascontiguousarray(gray)
 
 
+def refine_corners(gray: np.ndarray, pts: np.ndarray) -> np.ndarray:
+    """The corner nearest to each of (N, 2) points of a uint8 gray image, to ~0.1 px
+    (``cornerSubPix``, 7 x 7 window): what detection does to ``goodFeaturesToTrack``'s whole
+    pixels, and what moves a track back onto its corner. A new (N, 2) float32 array."""
+    q = np.array(pts, dtype=np.float32).reshape(-1, 1, 2)
+    if len(q):
+        cv2.cornerSubPix(gray, q, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
+    return q.reshape(-1, 2)
+
+
 @dataclass(frozen=True)
 class GfttParams:
     """Shi-Tomasi (``goodFeaturesToTrack``) settings, defaults for 640 x 480."""
@@ -134,11 +150,11 @@ class FeatureExtractor:
         self,
         method: str,
         *,
-        max_features: int = 300,
-        quality_level: float = 0.005,
-        min_distance: float = 7.0,
-        block_size: int = 5,
-        subpixel: bool = True,
+        max_features: int = GfttParams.max_corners,
+        quality_level: float = GfttParams.quality_level,
+        min_distance: float = GfttParams.min_distance,
+        block_size: int = GfttParams.block_size,
+        subpixel: bool = GfttParams.subpixel,
         keypoint_size: float | None = None,
         orb_levels: int = 8,
         orb_scale: float = 1.2,
@@ -158,6 +174,7 @@ class FeatureExtractor:
         if keypoint_size is None:
             keypoint_size = 12.0 if method == "gftt_sift" else 31.0
         self.keypoint_size = float(keypoint_size)
+        self._dim, self._dtype = (128, np.float32) if method == "gftt_sift" else (32, np.uint8)
         if method == "gftt_orb":
             # on given corners ORB only computes descriptors: one level, 31 px patch
             self._describer = cv2.ORB_create(
@@ -173,22 +190,72 @@ class FeatureExtractor:
                 fastThreshold=fast_threshold,
             )
 
-    def detect_corners(self, gray: np.ndarray) -> np.ndarray:
-        """Shi-Tomasi corners, (N, 2) float32, strongest first."""
+    @property
+    def describes_points(self) -> bool:
+        """True if :meth:`describe` can describe given points (the ``CORNER_METHODS``)."""
+        return self.method in CORNER_METHODS
+
+    @property
+    def margin(self) -> int:
+        """The border (px) inside which a point cannot be described: ORB's edge threshold
+        (31), 0 for SIFT (it describes up to the image border)."""
+        d = self._describer
+        return int(d.getEdgeThreshold()) if isinstance(d, cv2.ORB) else 0
+
+    def detect_corners(self, gray: np.ndarray, max_corners: int | None = None,
+                       mask: np.ndarray | None = None) -> np.ndarray:
+        """Shi-Tomasi corners of a uint8 gray image with the extractor's settings (``gftt``),
+        (N, 2) float32, strongest first: at most ``max_corners`` (default ``gftt.max_corners``;
+        below 1, none), only where ``mask`` (uint8, the image's size) is non-zero, refined to
+        sub-pixel (:func:`refine_corners`) if ``gftt.subpixel``."""
         g = self.gftt
+        n = g.max_corners if max_corners is None else int(max_corners)
+        if n < 1:  # goodFeaturesToTrack reads 0 as "no limit"
+            return np.zeros((0, 2), np.float32)
         pts = cv2.goodFeaturesToTrack(
             gray,
-            maxCorners=g.max_corners,
+            maxCorners=n,
             qualityLevel=g.quality_level,
             minDistance=g.min_distance,
+            mask=mask,
             blockSize=g.block_size,
         )
         if pts is None:
             return np.zeros((0, 2), np.float32)
-        pts = pts.reshape(-1, 1, 2).astype(np.float32)
         if g.subpixel:  # goodFeaturesToTrack returns whole pixels: refine to ~0.1 px
-            cv2.cornerSubPix(gray, pts, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
-        return pts.reshape(-1, 2)
+            return refine_corners(gray, pts)
+        return pts.reshape(-1, 2).astype(np.float32)
+
+    def describe(self, gray: np.ndarray, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Descriptors at given (N, 2) points of a uint8 gray image, computed as
+        :meth:`extract` computes them for its own corners (same describer, keypoint size,
+        upright). Returns ``(kept_index, descriptors)``: the int64 indices of the points that
+        could be described (not those within :attr:`margin` of the border) and their
+        (len(kept_index), D) descriptors (uint8 for ORB, float32 for SIFT), row i for point
+        kept_index[i]. VmrtError for a method that cannot (``describes_points`` False)."""
+        if not self.describes_points:
+            raise VmrtError(f"feature extractor {self.method}: describes its own multi-scale keypoints, not "
+                            f"given points; use one of {', '.join(CORNER_METHODS)}")
+        pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 2)
+        none = np.zeros(0, np.int64), np.zeros((0, self._dim), self._dtype)
+        if len(pts) == 0:
+            return none
+        kps = cv2.KeyPoint_convert(pts, size=self.keypoint_size)
+        for kp in kps:  # upright (KeyPoint_convert sets angle -1)
+            kp.angle = 0.0
+        kps, desc = self._describer.compute(gray, kps)
+        if desc is None or len(kps) == 0:
+            return none
+        desc = np.ascontiguousarray(desc, dtype=self._dtype)
+        if len(kps) == len(pts):
+            return np.arange(len(pts), dtype=np.int64), desc
+        # the describer dropped border points and kept the others in order, at their positions
+        kept = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32)
+        idx = np.flatnonzero(np.isin(pts.view(np.uint64).ravel(), kept.view(np.uint64).ravel()))
+        if len(idx) != len(kept):  # not a subsequence of the input (an OpenCV change): refuse
+            raise VmrtError(f"feature extractor {self.method}: the describer returned {len(kept)} keypoints "
+                            f"that are not a subset of the {len(pts)} given")
+        return idx.astype(np.int64), desc
 
     def extract(self, image: np.ndarray) -> Features:
         """Features of one uint8 gray or RGB image."""
@@ -196,20 +263,14 @@ class FeatureExtractor:
         h, w = gray.shape
         if self.method == "orb":
             kps, desc = self._describer.detectAndCompute(gray, None)
-        else:
-            corners = self.detect_corners(gray)
-            kps = [cv2.KeyPoint(float(x), float(y), self.keypoint_size, 0.0) for x, y in corners]
-            kps, desc = self._describer.compute(gray, kps)
-        dim, dtype = (128, np.float32) if self.method == "gftt_sift" else (32, np.uint8)
-        if desc is None or len(kps) == 0:
-            return Features(
-                np.zeros((0, 2), np.float32), np.zeros((0, dim), dtype), self.method, (w, h)
-            )
-        pts = np.array([kp.pt for kp in kps], dtype=np.float32).reshape(-1, 2)
-        return Features(pts, np.ascontiguousarray(desc, dtype=dtype), self.method, (w, h))
+            if desc is None or len(kps) == 0:
+                kps, desc = (), np.zeros((0, self._dim), self._dtype)
+            pts = np.array([kp.pt for kp in kps], dtype=np.float32).reshape(-1, 2)
+            return Features(pts, np.ascontiguousarray(desc, dtype=self._dtype), self.method, (w, h))
+        corners = self.detect_corners(gray)
+        idx, desc = self.describe(gray, corners)
+        return Features(np.ascontiguousarray(corners[idx]), desc, self.method, (w, h))
 
-
-BUILTIN_METHODS = ("gftt_orb", "gftt_sift", "orb")
 
 #: method name -> factory(**params) of an extractor (an object with ``method`` and
 #: ``extract(image) -> Features``); a package adds one with :func:`register_feature_method`
@@ -225,6 +286,7 @@ def register_feature_method(name: str, factory: Callable[..., FeatureExtractor])
 
 
 def available_methods() -> list[str]:
+    """The names :func:`make_extractor` accepts (built-in and registered)."""
     return list(FEATURE_METHODS)
 
 

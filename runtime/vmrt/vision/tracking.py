@@ -3,20 +3,22 @@
 :class:`PointTracker` follows points with ``calcOpticalFlowPyrLK`` and keeps a track only if
 tracking it back from the new frame lands within ``fb_threshold_px`` of where it started
 (forward-backward check). With ``reanchor_px`` > 0 each surviving track is then moved onto
-its corner in the new image (``cornerSubPix``, as detection refines corners), so it does not
-drift, and it ends if that moved it more than ``reanchor_px`` (it no longer sits on a corner).
+its corner in the new image (:func:`vmrt.vision.features.refine_corners`, as detection refines
+corners), so it does not drift, and it ends if that moved it more than ``reanchor_px`` (it no
+longer sits on a corner).
 When fewer than ``min_tracks`` survive, or the tracks have left part of the image (fewer
 than ``min_coverage`` of the grid cells that held one after the last detection still do:
-a turn brings in a view no track covers), new Shi-Tomasi corners are
-detected away from the surviving tracks (at least ``min_distance`` px) and get new ids; at
+a turn brings in a view no track covers), new Shi-Tomasi corners are detected
+(:meth:`FeatureExtractor.detect_corners`) away from the surviving tracks (at least
+``min_distance`` px) and get new ids; at
 most ``max_corners`` tracks are alive at any time. Every track has a stable integer id, so a
 caller can keep the correspondence of each track with a key-image point across frames. A
 frame of another size than the previous one restarts tracking (all points new).
 
 Tracks live inside a border of ``margin`` px: built with an extractor, the margin is the
-border its descriptor needs (ORB's edge threshold, 31 px; none for SIFT), so every track
-can be described with :func:`describe_points`, with the settings the extractor uses for
-key images.
+border its descriptor needs (:attr:`FeatureExtractor.margin`: ORB's edge threshold, 31 px;
+none for SIFT), so every track can be described with :meth:`FeatureExtractor.describe`, with
+the settings the extractor uses for key images.
 """
 
 from __future__ import annotations
@@ -28,7 +30,7 @@ import cv2
 import numpy as np
 
 from vmrt.errors import VmrtError
-from vmrt.vision.features import _SUBPIX_CRITERIA, FeatureExtractor, to_gray
+from vmrt.vision.features import DEFAULT_METHOD, FeatureExtractor, refine_corners, to_gray
 
 COVERAGE_CELL_PX = 80  # side of the grid cells of the coverage test (8 x 6 on 640 x 480)
 
@@ -57,59 +59,22 @@ class Tracks:
         return Tracks(self.ids[idx], self.pts[idx], status, int((~status).sum()))
 
 
-def descriptor_margin(extractor: FeatureExtractor) -> int:
-    """The border (px) inside which ``extractor`` cannot describe a point: ORB's edge
-    threshold (``gftt_orb``: 31), 0 for SIFT (it describes up to the image border)."""
-    describer = extractor._describer
-    return int(describer.getEdgeThreshold()) if isinstance(describer, cv2.ORB) else 0
-
-
-def describe_points(extractor: FeatureExtractor, gray: np.ndarray,
-                    points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """Descriptors of ``extractor`` at given (N, 2) points of a uint8 gray image, computed
-    as :meth:`FeatureExtractor.extract` does for its own corners (same descriptor object,
-    keypoint size, upright). Returns ``(idx, descriptors)``: the int64 indices of the
-    points that could be described (a point too close to the border cannot) and their
-    (len(idx), D) descriptors (uint8 for ORB, float32 for SIFT), row i for point idx[i]."""
-    if extractor.method == "orb":
-        raise VmrtError("describe_points: method 'orb' describes its own multi-scale keypoints; "
-                        "use gftt_orb or gftt_sift for given points")
-    dim, dtype = (128, np.float32) if extractor.method == "gftt_sift" else (32, np.uint8)
-    pts = np.ascontiguousarray(points, dtype=np.float32).reshape(-1, 2)
-    if len(pts) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, dim), dtype)
-    kps = cv2.KeyPoint_convert(pts, size=extractor.keypoint_size)
-    for kp in kps:  # upright, as extract() makes them (KeyPoint_convert sets angle -1)
-        kp.angle = 0.0
-    kps, desc = extractor._describer.compute(gray, kps)
-    if desc is None or len(kps) == 0:
-        return np.zeros(0, np.int64), np.zeros((0, dim), dtype)
-    desc = np.ascontiguousarray(desc, dtype=dtype)
-    if len(kps) == len(pts):
-        return np.arange(len(pts), dtype=np.int64), desc
-    # the describer dropped border points and kept the others in order, at their positions
-    kept = cv2.KeyPoint_convert(kps).reshape(-1, 2).astype(np.float32)
-    idx = np.flatnonzero(np.isin(pts.view(np.uint64).ravel(), kept.view(np.uint64).ravel()))
-    if len(idx) != len(kept):  # not a subsequence of the input (an OpenCV change): refuse
-        raise VmrtError(f"describe_points: {extractor.method} returned {len(kept)} keypoints that are "
-                        f"not a subset of the {len(pts)} given")
-    return idx.astype(np.int64), desc
-
-
 class PointTracker:
     """Pyramidal LK tracker with forward-backward check and re-detection (module docstring).
 
-    extractor: optional FeatureExtractor whose Shi-Tomasi settings (corners, quality,
-    distance, block size, sub-pixel refinement) replace the five below, and whose
-    descriptor border sets ``margin``. max_corners: the most tracks alive (and corners
-    detected at the start). subpixel: refine detected corners with ``cornerSubPix``.
-    win_size, max_level: LK window (px) and pyramid levels above the image. fb_threshold_px:
-    max forward-backward error. reanchor_px: re-anchor tracks on their corners, ending those
-    moved further (0: off, pure LK). min_tracks: re-detect when fewer tracks survive (default:
-    half of max_corners). min_coverage: re-detect when fewer than this share of the
-    ``COVERAGE_CELL_PX`` grid cells holding a track after the last detection still hold
-    one (0: off). margin: tracks and detections stay this many px inside the
-    border (default: the extractor's descriptor margin, else 0).
+    extractor: optional FeatureExtractor that detects the corners (its ``gftt`` settings,
+    ``max_corners`` included) and whose descriptor border (:attr:`FeatureExtractor.margin`)
+    sets ``margin``; without one the tracker detects with a ``gftt_orb`` extractor of the five
+    settings below. max_corners: the most tracks alive (and corners detected at the start).
+    quality_level, min_distance, block_size: Shi-Tomasi settings. subpixel: refine detected
+    corners with :func:`refine_corners`. win_size, max_level: LK window (px) and pyramid
+    levels above the image. fb_threshold_px: max forward-backward error. reanchor_px:
+    re-anchor tracks on their corners, ending those moved further (0: off, pure LK).
+    min_tracks: re-detect when fewer tracks survive (default: half of max_corners).
+    min_coverage: re-detect when fewer than this share of the ``COVERAGE_CELL_PX`` grid cells
+    holding a track after the last detection still hold one (0: off). margin: tracks and
+    detections stay this many px inside the border (default: the extractor's descriptor
+    margin, else 0).
     """
 
     def __init__(
@@ -129,21 +94,20 @@ class PointTracker:
         min_coverage: float = 0.0,
         margin: int | None = None,
     ) -> None:
-        if extractor is not None:  # detect with the extractor's Shi-Tomasi settings
-            g = extractor.gftt
-            max_corners, quality_level = g.max_corners, g.quality_level
-            min_distance, block_size, subpixel = g.min_distance, g.block_size, g.subpixel
+        if extractor is not None:
+            max_corners = extractor.gftt.max_corners
             if margin is None:
-                margin = descriptor_margin(extractor)
+                margin = extractor.margin
         if max_corners < 1 or win_size < 3 or max_level < 0 or fb_threshold_px <= 0 or reanchor_px < 0:
             raise VmrtError("PointTracker: needs max_corners >= 1, win_size >= 3, max_level >= 0, fb_threshold_px > 0, "
                             f"reanchor_px >= 0 (got {max_corners}, {win_size}, {max_level}, {fb_threshold_px}, "
                             f"{reanchor_px})")
+        if extractor is None:  # a detector of its own; its descriptor is never used
+            extractor = FeatureExtractor(DEFAULT_METHOD, max_features=max_corners, quality_level=quality_level,
+                                         min_distance=min_distance, block_size=block_size, subpixel=subpixel)
+        #: detects the corners (:meth:`FeatureExtractor.detect_corners` with its ``gftt`` settings)
+        self.detector = extractor
         self.max_corners = int(max_corners)
-        self.quality_level = quality_level
-        self.min_distance = min_distance
-        self.block_size = block_size
-        self.subpixel = bool(subpixel)
         self.fb_threshold_px = fb_threshold_px
         self.reanchor_px = float(reanchor_px)
         self.min_tracks = max(1, self.max_corners // 2) if min_tracks is None else int(min_tracks)
@@ -161,7 +125,7 @@ class PointTracker:
             maxLevel=max_level,
             criteria=(cv2.TERM_CRITERIA_EPS | cv2.TERM_CRITERIA_COUNT, 30, 0.01),
         )
-        r = max(1, int(round(min_distance)))
+        r = max(1, int(round(extractor.gftt.min_distance)))
         self._avoid_kernel = cv2.getStructuringElement(cv2.MORPH_ELLIPSE, (2 * r + 1, 2 * r + 1))
         #: milliseconds of the last update: "track" (LK forward + backward, re-anchoring), "detect" (new corners)
         self.timings_ms: dict[str, float] = {"track": 0.0, "detect": 0.0}
@@ -170,10 +134,6 @@ class PointTracker:
         self._ids = np.zeros(0, np.int64)
         self._next_id = 0
         self._covered = np.zeros(0, np.intp)  # coverage cells holding a track after the last detection
-
-    @property
-    def started(self) -> bool:
-        return self._prev is not None
 
     def _inside(self, pts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
         """(N,) bool: the points at least ``margin`` px inside an image of ``shape``."""
@@ -197,20 +157,7 @@ class PointTracker:
             mask = cv2.erode(mask, self._avoid_kernel)
         if m:
             mask[:m], mask[h - m:], mask[:, :m], mask[:, w - m:] = 0, 0, 0, 0
-        pts = cv2.goodFeaturesToTrack(
-            gray,
-            maxCorners=n,
-            qualityLevel=self.quality_level,
-            minDistance=self.min_distance,
-            mask=mask,
-            blockSize=self.block_size,
-        )
-        if pts is None:
-            return np.zeros((0, 2), np.float32)
-        pts = pts.reshape(-1, 1, 2).astype(np.float32)
-        if self.subpixel:  # whole pixels -> ~0.1 px, as FeatureExtractor.detect_corners does
-            cv2.cornerSubPix(gray, pts, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
-        pts = pts.reshape(-1, 2)
+        pts = self.detector.detect_corners(gray, n, mask)
         return pts[self._inside(pts, gray.shape)]  # the refinement may move a corner out
 
     def _cells(self, pts: np.ndarray, shape: tuple[int, ...]) -> np.ndarray:
@@ -265,9 +212,7 @@ class PointTracker:
             good &= self._inside(p1, gray.shape)
             pts, ids = p1[good].astype(np.float32), ids[good]
             if self.reanchor_px > 0 and len(pts):  # back onto the corner: LK's error does not add up
-                q = pts.reshape(-1, 1, 2).copy()
-                cv2.cornerSubPix(gray, q, (3, 3), (-1, -1), _SUBPIX_CRITERIA)
-                q = q.reshape(-1, 2)
+                q = refine_corners(gray, pts)
                 on_corner = (np.linalg.norm(q - pts, axis=1) <= self.reanchor_px) & self._inside(q, gray.shape)
                 pts, ids = q[on_corner], ids[on_corner]
         status = np.ones(len(ids), bool)
