@@ -13,7 +13,8 @@ from vmrt.recording import transcode as tc
 from vmrt.recording.compare import compare_streams
 from vmrt.recording.reader import Recording
 from vmrt.recording.recover import recover
-from vmrt.recording.writer import Recorder, SeqStats, expand_path
+from vmrt.config import RecordingSettings
+from vmrt.recording.writer import Recorder, SeqStats
 
 NS = "nao"
 T0 = 1_700_000_000_000_000_000
@@ -159,9 +160,13 @@ def test_bad_files_are_one_line_errors(tmp_path):
         Recording(junk)
     with pytest.raises(VmrtError, match="not an MCAP"):
         recover(junk, tmp_path / "out.mcap")
-    with pytest.raises(VmrtError, match="placeholder"):
-        expand_path("x-{robot}.mcap", NS)
-    assert str(expand_path("r/{namespace}.mcap", NS)) == "r/nao.mcap"
+    import pydantic
+
+    with pytest.raises(pydantic.ValidationError, match="placeholder"):
+        RecordingSettings(path="x-{robot}.mcap")
+    assert str(RecordingSettings(path="r/{namespace}.mcap").file(NS)) == "r/nao.mcap"
+    assert RecordingSettings(path="/dev/null/x.mcap").unwritable(NS) is not None
+    assert RecordingSettings(path=str(tmp_path / "new" / "dir" / "x.mcap")).unwritable(NS) is None
 
 
 def test_undecodable_samples_are_counted_not_written(tmp_path):

@@ -215,3 +215,49 @@ def test_usage_errors_are_exit_2_without_traceback():
         r = subprocess.run([sys.executable, "-m", "vmrt", *args], capture_output=True, text=True, timeout=60)
         assert r.returncode == 2, (args, r.returncode, r.stderr)
         assert "Traceback" not in r.stderr + r.stdout, args
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("sim.params.camera_hz=1e308", "nodes.sim.params.camera_hz: Input should be less than or equal to 120"),
+    ("sim.params.realtime_factor=.inf", "nodes.sim.params.realtime_factor: Input should be a finite number"),
+    ("sim.params.lockstep_timeout=.nan", "nodes.sim.params.lockstep_timeout: Input should be a finite number"),
+    ("recording.chunk_size=1e30", "recording.chunk_size"),
+    ("grace_s=1e9", "grace_s: Input should be less than or equal to 600"),
+    ("sim.params.world=mars", "nodes.sim.params.world: unknown world 'mars': a built-in one"),
+    ("sim.params.world=/no/such/world.json", "no such world description file: /no/such/world.json"),
+    ("zenoh.listen=[tcp/1.2.3.4]", "zenoh.listen: 'tcp/1.2.3.4': expected tcp/<host>:<port>"),
+    ("zenoh.connect=[bogus]", "zenoh.connect: 'bogus' is not a Zenoh endpoint"),
+    ("zenoh.config_file=/no/such/zenoh.json5", "zenoh.config_file: no such Zenoh config file: /no/such/zenoh.json5"),
+    ("recording.path=/dev/full/x.mcap", "nodes.recorder.params.path: /dev/full/x.mcap: cannot write into /dev/full"),
+    ("recording.path=x-{robot}.mcap", "recording.path: bad placeholder"),
+])
+def test_check_refuses_what_would_fail_at_run_time(override, expected, capsys):
+    """`vmrt check` (and so `vmrt up`, before launching) is exit 2 with one line naming the key."""
+    from vmrt import cli
+
+    cfg = Path(__file__).parent.parent / "configs" / "scripted_walk.yaml"
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["check", str(cfg), "--set", "recording.enabled=true", "--set", override])
+    assert ex.value.code == 2
+    err = capsys.readouterr().err
+    assert expected in " ".join(err.split()) and "Traceback" not in err, err
+
+
+def test_unreadable_and_empty_configs_are_one_line_errors(tmp_path, capsys):
+    from vmrt import cli
+
+    cases = {"binary.yaml": (b"\x00\xff\xfebinary", "not a text config"),
+             "latin1.yaml": ("namespace: caf\xe9\n".encode("latin-1"), "is not UTF-8"),
+             "empty.yaml": (b"", "nodes: the session has no node to run"),
+             "[brackets]/c.yaml": (b"nodes: []\n", "[brackets]/c.yaml: nodes: the session has no node to run")}
+    for name, (data, expected) in cases.items():
+        p = tmp_path / name
+        p.parent.mkdir(exist_ok=True)
+        p.write_bytes(data)
+        with pytest.raises(SystemExit) as ex:
+            cli.main(["check", str(p)])
+        err = capsys.readouterr().err
+        assert ex.value.code == 2 and expected in err and "Traceback" not in err, (name, err)
+    with pytest.raises(SystemExit) as ex:
+        cli.main(["check", str(tmp_path)])
+    assert ex.value.code == 2 and "is a folder" in capsys.readouterr().err

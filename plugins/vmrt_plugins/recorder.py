@@ -9,7 +9,24 @@ after a SIGKILL, ``vmrt bag recover FILE`` salvages every finished chunk.
 from __future__ import annotations
 
 from vmrt.config import RecordingSettings
+from vmrt.hookspecs import hookimpl
 from vmrt.plugin import plugin
+
+
+@hookimpl
+def vmrt_config_validate(config, plugins):
+    """A recording that cannot be written is a config error (else the session runs unrecorded)."""
+    problems = []
+    for n in config.enabled_nodes():
+        if n.plugin != "recorder":
+            continue
+        try:
+            why = RecordingSettings.model_validate(n.params).unwritable(config.namespace)
+        except ValueError:
+            continue  # the params' own errors are reported by the plugin-level validation
+        if why:
+            problems.append(f"{config.source}: nodes.{n.name}.params.path: {why}")
+    return problems
 
 
 @plugin(name="recorder", params=RecordingSettings, early=True)

@@ -54,16 +54,16 @@ NAME_RE = r"^[A-Za-z][A-Za-z0-9_\-]*$"
 
 
 class _Strict(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False)
 
 
 class RestartPolicy(_Strict):
     """What the launcher does when a node's process ends."""
 
     policy: Literal["never", "on-failure", "always"] = "on-failure"
-    max_restarts: int = Field(5, ge=0, description="restarts allowed before the node is given up")
-    backoff_s: float = Field(0.5, ge=0, description="delay before the first restart, doubled each time")
-    backoff_max_s: float = Field(10.0, ge=0)
+    max_restarts: int = Field(5, ge=0, le=10000, description="restarts allowed before the node is given up")
+    backoff_s: float = Field(0.5, ge=0, le=3600, description="delay before the first restart, doubled each time")
+    backoff_max_s: float = Field(10.0, ge=0, le=3600)
 
 
 class NodeConfig(_Strict):
@@ -84,11 +84,42 @@ class NodeConfig(_Strict):
         return {"policy": v} if isinstance(v, str) else v
 
 
+_LOCATOR = re.compile(r"^(?P<proto>[a-z][a-z0-9-]*)/(?P<addr>.+)$")
+_IP_PROTOCOLS = ("tcp", "udp", "tls", "quic", "ws")
+_PROTOCOLS = (*_IP_PROTOCOLS, "unixsock-stream", "unixpipe", "serial", "vsock")
+
+
+def check_endpoint(v: str) -> str:
+    """A Zenoh endpoint ``<protocol>/<address>[?params][#config]`` (``tcp/127.0.0.1:7447``)."""
+    mt = _LOCATOR.match(v.strip())
+    if mt is None or mt.group("proto") not in _PROTOCOLS:
+        raise ValueError(f"{v!r} is not a Zenoh endpoint <protocol>/<address> (protocols: {', '.join(_PROTOCOLS)}; "
+                         "for example tcp/127.0.0.1:7447)")
+    if mt.group("proto") in _IP_PROTOCOLS:
+        addr = mt.group("addr").split("?")[0].split("#")[0]
+        host, sep, port = addr.rpartition(":")
+        if not sep or not host or not port.isdigit() or not 0 <= int(port) <= 65535:
+            raise ValueError(f"{v!r}: expected {mt.group('proto')}/<host>:<port> with a port 0..65535")
+    return v.strip()
+
+
 class ZenohConfig(_Strict):
     mode: Literal["peer", "client"] = "peer"
     listen: list[str] = Field(default_factory=list)
     connect: list[str] = Field(default_factory=list)
     config_file: str | None = None
+
+    @field_validator("listen", "connect")
+    @classmethod
+    def _endpoints(cls, v: list[str]) -> list[str]:
+        return [check_endpoint(e) for e in v]
+
+    @field_validator("config_file")
+    @classmethod
+    def _exists(cls, v: str | None) -> str | None:
+        if v is not None and not Path(v).expanduser().is_file():
+            raise ValueError(f"no such Zenoh config file: {v}")
+        return v
     #: Zenoh's shared-memory transport: payloads over 3 KB (images) pass between processes
     #: on one machine through shared memory instead of the socket (Zenoh's own default)
     shared_memory: bool = True
@@ -107,6 +138,38 @@ class RecordingSettings(_Strict):
                                                                "loss of a SIGKILL)")
     max_backlog_mb: float = Field(1024.0, gt=0, le=1e6, description="samples waiting to be written at most (MB); past "
                                                                "it new ones are dropped, counted in the file's statistics")
+
+    @field_validator("path")
+    @classmethod
+    def _placeholders(cls, v: str) -> str:
+        try:
+            v.format(namespace="ns", time="t")
+        except (KeyError, IndexError, ValueError) as e:
+            raise ValueError(f"bad placeholder ({e}) in {v!r}: use {{namespace}} and {{time}}") from None
+        return v
+
+    def file(self, namespace: str, now=None) -> Path:
+        """The recording's file: ``{namespace}`` and ``{time}`` (UTC, ``YYYYmmdd-HHMMSS``) expanded, ``~`` too."""
+        import datetime as dt
+
+        now = now or dt.datetime.now(dt.UTC)
+        return Path(self.path.format(namespace=namespace, time=now.strftime("%Y%m%d-%H%M%S"))).expanduser()
+
+    def unwritable(self, namespace: str) -> str | None:
+        """Why the file cannot be written here (its folder is made if missing), or None."""
+        import os
+
+        f = self.file(namespace)
+        if f.is_dir():
+            return f"{f} is a folder"
+        folder = f.parent
+        while not folder.exists():
+            folder = folder.parent
+        if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+            return f"{f}: cannot write into {folder}"
+        if f.exists() and not os.access(f, os.W_OK):
+            return f"{f} exists and cannot be overwritten"
+        return None
 
 
 class RecordingConfig(RecordingSettings):
@@ -152,7 +215,7 @@ class Config(_Strict):
     recording: RecordingConfig = Field(default_factory=RecordingConfig)
     view: ViewConfig = Field(default_factory=ViewConfig)
     memory: MemoryConfig = Field(default_factory=MemoryConfig)
-    grace_s: float = Field(3.0, ge=0, description="seconds between SIGTERM and SIGKILL at shutdown")
+    grace_s: float = Field(3.0, ge=0, le=600, description="seconds between SIGTERM and SIGKILL at shutdown")
 
     #: where the config was loaded from (not a YAML key)
     source: str = Field("<memory>", exclude=True)
@@ -203,11 +266,17 @@ _UniqueKeyLoader.add_constructor(yaml.resolver.BaseResolver.DEFAULT_MAPPING_TAG,
 
 def _read_yaml(path: Path) -> dict[str, Any]:
     try:
-        text = path.read_text()
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(f"{path}: no such config file") from None
+    except IsADirectoryError:
+        raise ConfigError(f"{path}: is a folder, not a config file") from None
+    except UnicodeDecodeError as e:
+        raise ConfigError(f"{path}: not a text config (byte {e.start} is not UTF-8)") from None
     except OSError as e:
         raise ConfigError(f"{path}: cannot read: {e.strerror}") from None
+    if "\x00" in text:
+        raise ConfigError(f"{path}: not a text config (it holds NUL bytes)")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
     except yaml.YAMLError as e:
@@ -347,7 +416,10 @@ def _pydantic_lines(source: str, data: dict[str, Any], err: ValidationError, pre
     lines = []
     for e in err.errors():
         loc = _loc(data, tuple(e["loc"]))
-        msg = e["msg"]
+        msg = e["msg"].removeprefix("Value error, ")
+        if e["type"] == "value_error":
+            lines.append(f"{source}: {prefix}{loc}: {msg}")  # our own checks' messages name the value
+            continue
         if e["type"] == "extra_forbidden":
             msg = "unknown key"
         elif e["type"] == "missing":
@@ -468,6 +540,8 @@ def validate(cfg: Config, registry) -> list[str]:
     """Plugin-level checks of a loaded config; returns one line per problem (empty = fine)."""
     src = cfg.source
     problems = _name_and_plugin_problems(src, [n.model_dump() for n in cfg.nodes], registry)
+    if not cfg.enabled_nodes():
+        problems.append(f"{src}: nodes: the session has no node to run")
     specs = {n.name: registry.plugins[n.plugin] for n in cfg.nodes if n.enabled and n.plugin in registry.plugins}
     for n in cfg.nodes:
         spec = specs.get(n.name)

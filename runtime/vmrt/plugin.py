@@ -24,6 +24,7 @@ another suffix. Heavy imports (mujoco, placo) belong inside ``run``: specs are i
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from typing import Any, Callable
 
@@ -95,10 +96,18 @@ class PluginSpec:
         return {**self.inputs, **self.outputs, **self.services}
 
     def params_model(self) -> type[BaseModel]:
-        """The params model with unknown keys forbidden (a typo is an error, not a no-op)."""
-        if self.params.model_config.get("extra") == "forbid":
-            return self.params
-        return type(self.params.__name__, (self.params,), {"model_config": ConfigDict(extra="forbid")})
+        """The params model with unknown keys forbidden (a typo is an error, not a no-op) and
+        infinite or NaN numbers refused (no one means ``camera_hz: .inf``)."""
+        return _strict(self.params)
+
+
+@functools.cache
+def _strict(model: type[BaseModel]) -> type[BaseModel]:
+    cfg = model.model_config
+    if cfg.get("extra") == "forbid" and cfg.get("allow_inf_nan") is False:
+        return model
+    return type(model.__name__, (model,), {"model_config": ConfigDict(extra="forbid", allow_inf_nan=False),
+                                           "__module__": model.__module__, "__doc__": model.__doc__})
 
 
 def plugin(*, name: str, inputs: dict[str, Input] | None = None, outputs: dict[str, Output] | None = None,

@@ -18,6 +18,7 @@ from __future__ import annotations
 import sys
 
 import typer
+from rich.text import Text
 
 from vmrt.cli import bag, bus_tools, memory, mission, session
 from vmrt.cli.common import err
@@ -49,7 +50,7 @@ def main(argv: list[str] | None = None) -> None:
         app(args=argv, prog_name="vmrt")  # standalone: usage errors and typer.Exit end in SystemExit
     except VmrtError as e:
         for line in str(e).splitlines() or ["error"]:
-            err.print(f"[red]error:[/red] {line}", soft_wrap=True, highlight=False, markup=True)
+            err.print(Text.assemble(("error:", "red"), " ", line), soft_wrap=True)
         sys.exit(2)
     except KeyboardInterrupt:
         sys.exit(130)

@@ -8,9 +8,11 @@ from pathlib import Path
 import typer
 from rich.console import Console
 
-#: stdout; a pipe gets a fixed width (a table is not squeezed to 80 columns)
-out = Console(highlight=False, width=None if sys.stdout.isatty() else 140)
-err = Console(stderr=True, highlight=False)
+#: stdout; a pipe gets a fixed width (a table is not squeezed to 80 columns). No markup:
+#: what is printed holds paths, keys and messages of the user's, in which "[x]" is text
+#: (styles are given as rich Text or style=)
+out = Console(highlight=False, markup=False, width=None if sys.stdout.isatty() else 140)
+err = Console(stderr=True, highlight=False, markup=False)
 
 NamespaceOpt = typer.Option("nao", "--namespace", "-N", help="Session namespace (key expressions vmrt/<ns>/...).")
 ConnectOpt = typer.Option(None, "--connect", "-e",

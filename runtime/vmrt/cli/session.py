@@ -8,6 +8,7 @@ from typing import Any, List, Optional
 
 import typer
 from rich.table import Table
+from rich.text import Text
 
 from vmrt.cli.common import err, load_checked, out
 from vmrt.errors import VmrtError
@@ -95,7 +96,7 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable
         t.add_column(col, overflow="fold")
     for r in rows:
         ports = "\n".join(f"{k}: {v}" for k, v in {**r["outputs"], **r["services"]}.items())
-        t.add_row(f"[bold]{r['name']}[/bold]\n{r['doc']}", "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
+        t.add_row(Text.assemble((r["name"], "bold"), "\n", r["doc"]), "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
                   ports, "\n".join(f"{k}: {v['type']} = {v['default']}" for k, v in r["params"].items()))
     out.print(t)
     sp = Table(title="swap points (registries a plugin package can extend)")
@@ -105,7 +106,7 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable
         sp.add_row(point, ", ".join(names))
     out.print(sp)
     for name, why in sorted(reg.broken.items()):
-        err.print(f"[yellow]plugin {name!r} failed to load: {why}[/yellow]")
+        err.print(f"plugin {name!r} failed to load: {why}", style="yellow")
 
 
 def _type_name(t: Any) -> str:

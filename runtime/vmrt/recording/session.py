@@ -30,7 +30,7 @@ from vmrt import bus
 from vmrt.config import RecordingSettings
 from vmrt.messages import Clock
 from vmrt.recording.reader import Recording, matches_any
-from vmrt.recording.writer import Recorder, expand_path
+from vmrt.recording.writer import Recorder
 
 log = logging.getLogger("vmrt.recording")
 
@@ -150,7 +150,7 @@ class SessionRecorder:
 def start_recording(subscribe: Subscribe, settings: RecordingSettings, *, namespace: str,
                     metadata: dict[str, str] | None = None) -> SessionRecorder:
     """Open the file of ``settings`` and start recording what ``subscribe`` delivers."""
-    rec = Recorder(expand_path(settings.path, namespace), namespace=namespace, compression=settings.compression,
+    rec = Recorder(settings.file(namespace), namespace=namespace, compression=settings.compression,
                    chunk_size=settings.chunk_size, metadata=metadata)
     sr = SessionRecorder(subscribe, rec, namespace=namespace, topics=settings.topics, exclude=settings.exclude,
                          flush_period_s=settings.flush_period_s, max_backlog_bytes=int(settings.max_backlog_mb * 1e6))

@@ -72,15 +72,6 @@ def _compression(name: str):
         raise VmrtError(f"recording: unknown compression {name!r} (zstd, lz4, none)") from None
 
 
-def expand_path(path: str, namespace: str, now: _dt.datetime | None = None) -> Path:
-    """``{namespace}`` and ``{time}`` (UTC, ``YYYYmmdd-HHMMSS``) in a recording path."""
-    now = now or _dt.datetime.now(_dt.UTC)
-    try:
-        return Path(path.format(namespace=namespace, time=now.strftime("%Y%m%d-%H%M%S")))
-    except (KeyError, IndexError, ValueError) as e:
-        raise VmrtError(f"recording.path {path!r}: bad placeholder ({e}); use {{namespace}} and {{time}}") from None
-
-
 class Recorder:
     """An MCAP file being written. Not thread-safe: one writer thread calls :meth:`write`."""
 
