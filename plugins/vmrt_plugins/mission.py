@@ -114,7 +114,6 @@ class Mission:
         self.trajectory: list[tuple[float, float, float]] = []  # (t, x, y) of the camera
         self.camera_T: np.ndarray | None = None
         self.last_state = 0.0
-        self.last_servo_wall = time.monotonic()
         self.finished: Goal | None = None  # set when a goal ends (the plugin may exit)
 
     # -- goals -------------------------------------------------------------------------
@@ -130,13 +129,13 @@ class Mission:
             return m.Reply(ok=False, text=str(e), data={"goal_id": g.goal_id})
         self.goal = Goal(self.n_goals, str(target), tid, now)
         self.attempts = 0
-        self._event("goal", f"goal {self.goal.goal_id}: {target} (key image {tid})", now)
+        self._event("goal", f"goal {self.goal.goal_id}: {target} (key image {tid})")
         self._set_stage("localizing", now)
         self._wait(0.0, "start", now)  # localized and planned at the next tick: the request is answered now
         return m.Reply(ok=True, text=f"goal {self.goal.goal_id}: {target} -> key image {tid}",
                        data={"goal_id": self.goal.goal_id, "target_id": tid})
 
-    def _acquire(self, now: float, cause: str | None) -> None:
+    def _acquire(self, now: float) -> None:
         """Localize, plan, hand the path over (Algorithm 1, lines 1-4)."""
         g = self.goal
         assert g is not None
@@ -147,9 +146,9 @@ class Mission:
             return self._retry(f"localization service: {e}", now)
         if not isinstance(loc, m.LocalizeReply) or not loc.ok or loc.key_image is None:
             return self._retry(f"not localized: {getattr(loc, 'text', '') or 'no reply'}", now)
-        self._event("localized", f"localized at key image {loc.key_image} ({loc.rule})", now,
+        self._event("localized", f"localized at key image {loc.key_image} ({loc.rule})",
                     {"key_image": loc.key_image, "rule": loc.rule})
-        self._set_stage("planning", now)
+        self._set_stage("planning")
         try:
             plan = self.query("planning/plan", m.PlanRequest(start=int(loc.key_image), goal=g.target_id))
         except VmrtError as e:
@@ -158,11 +157,11 @@ class Mission:
             return self._finish("failed", f"target {g.target} (key image {g.target_id}) unreachable from key "
                                           f"image {loc.key_image}: {getattr(plan, 'text', '')}", now)
         g.path, g.path_index, g.key_image = list(plan.nodes), 0, plan.nodes[0]
-        self._event("planned", f"{len(plan.nodes)} key images, eq. (1) cost {plan.cost:.3f}", now,
+        self._event("planned", f"{len(plan.nodes)} key images, eq. (1) cost {plan.cost:.3f}",
                     {"path": g.path, "cost": plan.cost})
         self.publish("path", m.FollowRequest(path=g.path, memory=self.p.memory, goal_id=g.goal_id))
         self.attempts = 0
-        self._set_stage("following", now)
+        self._set_stage("following")
 
     def _retry(self, why: str, now: float) -> None:
         self.attempts += 1
@@ -180,7 +179,7 @@ class Mission:
             return self._finish("failed", f"{cause}: gave up after {self.p.max_recoveries} recoveries", now)
         self.publish("path", m.FollowRequest(path=[], memory=self.p.memory, goal_id=g.goal_id))  # stop
         self._event("recovery", f"recovery {g.recoveries}/{self.p.max_recoveries}: {cause}; stopping, then "
-                                f"relocalizing", now, {"cause": cause, "recovery": g.recoveries})
+                                f"relocalizing", {"cause": cause, "recovery": g.recoveries})
         self._set_stage("recovering", now)
         self._wait(self.p.settle_s, "settle", now)
 
@@ -192,7 +191,7 @@ class Mission:
             self.publish("path", m.FollowRequest(path=[], memory=self.p.memory, goal_id=g.goal_id))
         self.wait_until = None
         self._set_stage("done", now)
-        self._event(outcome, f"goal {g.goal_id} {outcome}" + (f": {text}" if text else ""), now)
+        self._event(outcome, f"goal {g.goal_id} {outcome}" + (f": {text}" if text else ""))
         self.finished = g
 
     def _wait(self, seconds: float, what: str, now: float) -> None:
@@ -201,7 +200,6 @@ class Mission:
     # -- inputs ------------------------------------------------------------------------
     def on_servo(self, st: m.ServoState, now: float) -> None:
         self.servo = st
-        self.last_servo_wall = time.monotonic()
         g = self.goal
         if g is None or self.stage != "following" or st.goal_id != g.goal_id or list(st.path) != g.path:
             return  # another goal's, or a servoing node that has not got this path yet
@@ -239,7 +237,7 @@ class Mission:
             if self.waiting_for == "arrived":
                 self._finish("arrived", self._arrival_text(), now)
             else:
-                self._acquire(now, cause=self.waiting_for)
+                self._acquire(now)
         if now - self.last_state >= 1.0 / self.p.state_hz:
             self.publish_state(now)
 
@@ -277,7 +275,7 @@ class Mission:
             self.log.info("mission: %s", stage + (f" (goal {self.goal.goal_id})" if self.goal else ""))
         self.publish_state(now)
 
-    def _event(self, kind: str, text: str, now: float, data: dict | None = None) -> None:
+    def _event(self, kind: str, text: str, data: dict | None = None) -> None:
         self.log.info("mission: %s", text)
         self.publish("events", m.Event(kind=kind, text=text, data={**(data or {}),
                                                                    "goal_id": self.goal.goal_id if self.goal else 0}))
