@@ -148,7 +148,7 @@ class Mission:
             return self._retry(f"not localized: {getattr(loc, 'text', '') or 'no reply'}", now)
         self._event("localized", f"localized at key image {loc.key_image} ({loc.rule})",
                     {"key_image": loc.key_image, "rule": loc.rule})
-        self._set_stage("planning")
+        self._set_stage("planning", now)
         try:
             plan = self.query("planning/plan", m.PlanRequest(start=int(loc.key_image), goal=g.target_id))
         except VmrtError as e:
@@ -161,7 +161,7 @@ class Mission:
                     {"path": g.path, "cost": plan.cost})
         self.publish("path", m.FollowRequest(path=g.path, memory=self.p.memory, goal_id=g.goal_id))
         self.attempts = 0
-        self._set_stage("following")
+        self._set_stage("following", now)
 
     def _retry(self, why: str, now: float) -> None:
         self.attempts += 1
