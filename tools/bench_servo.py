@@ -24,10 +24,11 @@ config's (``configs/default.yaml``: corridor/one_turn, keyframe_fraction 0.6; it
 ``~/.cache/vmrt/memories`` is reused only if taught from exactly that spec, else it is
 taught into a temporary folder); quick mode teaches route first_leg fast (0.3 m/s, 2
 frames/s). The kinematic simulator (with the gait sway) starts 0.3 m left of a key image
-and 10 degrees off, 3 key images before the route's turn, and the in-process pipeline
-(PBVS) drives it along the rest of the path in closed loop at the highest rate asked;
-its images are kept, and a lower rate takes every n-th one. Both laws get the same images
-(which key image a frame is measured against does not depend on the law).
+and 10 degrees off, at the route's turn (one_turn turns on the spot at its corner, a key
+image every ~10 degrees), and the in-process pipeline (PBVS) drives it along the rest of
+the path in closed loop at the highest rate asked; its images are kept, and a lower rate
+takes every n-th one. Both laws get the same images (which key image a frame is measured
+against does not depend on the law).
 
 Baseline in the same run, paired: the same pipeline in ONE process, no bus
 (``vmrt_plugins.perception.Perception.process`` then ``vmrt_plugins.servoing.Servo.on_features``),
@@ -304,6 +305,9 @@ def stage_clocks(servo):
     watch = _Stopwatch()
     patches = [(pose_mod, "candidate_matches", "matching"), (pose_mod, "estimate_homography", "homography"),
                (pose_mod, "decompose_homography", "decomposition"), (follower_mod, "metric_scale", "scale")]
+    gone = [f"{mod.__name__}.{name}" for mod, name, _ in patches if not hasattr(mod, name)]
+    if gone:
+        raise VmrtError(f"bench_servo: {', '.join(gone)} no longer exist(s): update stage_clocks to time the stages")
     saved = [(mod, name, getattr(mod, name)) for mod, name, _ in patches]
     fol = servo.follower
     law, mount = fol.law, fol.mount
@@ -492,6 +496,13 @@ class BusSession:
             self.launcher.shutdown()  # SIGTERM, then SIGKILL after grace_s; returns when all are reaped
             self.launcher = None
 
+    def check_nodes(self) -> None:
+        """A node that has ended is an error (the launcher would restart none: restart never)."""
+        dead = [f"{name} (exit code {n.proc.poll()})" for name, n in self.launcher.nodes.items()
+                if n.proc is not None and n.proc.poll() is not None]
+        if dead:
+            raise VmrtError(f"bench_servo: node(s) {', '.join(dead)} ended during the run (their log is on stderr)")
+
     # -- the camera ---------------------------------------------------------------------
     def pace(self, until: float) -> None:
         """Wait until ``until``, publishing joint states whenever they are due."""
@@ -521,9 +532,10 @@ class BusSession:
             t_end = time.monotonic() + timeout
             ok = False
             while not ok:
+                self.check_nodes()
                 if time.monotonic() > t_end:
                     raise VmrtError(f"bench_servo: no servo/state for goal {g} within {timeout:g} s "
-                                    "(did a node fail? its log is on stderr)")
+                                    "(the nodes' log is on stderr)")
                 self.pace(time.monotonic() + 0.05)
                 self.send_image(img0)
                 t_retry = time.monotonic() + retry
@@ -546,6 +558,7 @@ class BusSession:
             self.pace(t0 + i / run.hz)
             sent.append(self.send_image(img))
         self.pace(time.monotonic() + DRAIN_S)
+        self.check_nodes()
         for name, pid in self.pids.items():
             run.cpu_s[name] += _cpu_s(pid) - cpu0[name]
         ours = set(sent)
@@ -586,9 +599,11 @@ def measure(seq: Sequence, hz: float, law: str, rounds: int, path: list[int], re
             images = [seq.images[i] for i in seg]
             key = seq.keys[seg[0]]
             seg_path = path[path.index(key):] if key in path else path
-            passes = [lambda: inproc.segment(images, seg_path), lambda: session.segment(images, seg_path, 2 * r + 1)]
-            for p in passes if r % 2 == 0 else passes[::-1]:
-                p()
+            for which in ("inproc", "bus") if r % 2 == 0 else ("bus", "inproc"):  # turns, alternating
+                if which == "bus":
+                    session.segment(images, seg_path, goal=2 * r + 1)
+                else:
+                    inproc.segment(images, seg_path)
             print(f"  {law} {hz:g} Hz round {r + 1}/{rounds} (key image {key}, {len(images) - 1} frames): "
                   f"bus median {bus_run.round_medians[-1]:.2f} ms, in-process {base_run.round_medians[-1]:.2f} ms",
                   flush=True)
@@ -700,7 +715,9 @@ def headline(pairs: list[tuple[Run, Run]], seq: Sequence, memory: Path, path: li
 
 # ------------------------------------------------------------------------------ main
 
-def _on_sigterm(signum, frame):  # so that every finally (the launcher's shutdown) runs
+def _interrupt(signum, frame):
+    """SIGINT and SIGTERM raise KeyboardInterrupt, so that every finally (the launcher's shutdown) runs,
+    even when SIGINT came in ignored (a background job)."""
     raise KeyboardInterrupt
 
 
@@ -733,7 +750,8 @@ def main(argv: list[str] | None = None) -> int:
     from vmrt.memory.storage import load_manifest
     from vmrt.registry import discover
 
-    signal.signal(signal.SIGTERM, _on_sigterm)
+    for sig in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(sig, _interrupt)
     err = Console(stderr=True, highlight=False)
     load = os.getloadavg()
     t_start = time.perf_counter()
@@ -775,4 +793,11 @@ def main(argv: list[str] | None = None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    try:
+        sys.exit(main())
+    except KeyboardInterrupt:
+        print("bench_servo: interrupted; every node stopped", file=sys.stderr)
+        sys.exit(130)
+    except VmrtError as e:
+        print(e, file=sys.stderr)
+        sys.exit(1)
