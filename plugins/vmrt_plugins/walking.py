@@ -50,11 +50,12 @@ class WalkingParams(BaseModel):
 def nao_controller(gait, params: WalkingParams):
     """A WalkingController for ``gait`` on the vmrt Nao (its URDF and standing posture)."""
     from vmrt.locomotion.controller import ControllerParams, WalkingController
-    from vmrt.locomotion.ik import WholeBodyIK
+    from vmrt.locomotion.ik import IkParams, WholeBodyIK
     from vmrt_sim.model import NAO_URDF, STAND_POSTURE
 
-    cp = ControllerParams(dt=1.0 / params.rate_hz, velocity_gain=params.velocity_gain, reanchor=params.reanchor)
-    return WalkingController(gait, WholeBodyIK(NAO_URDF, STAND_POSTURE), cp, urdf=str(NAO_URDF))
+    dt = 1.0 / params.rate_hz  # one control period for the gait, the controller and the IK solver
+    cp = ControllerParams(dt=dt, velocity_gain=params.velocity_gain, reanchor=params.reanchor)
+    return WalkingController(gait, WholeBodyIK(NAO_URDF, STAND_POSTURE, IkParams(dt=dt)), cp, urdf=str(NAO_URDF))
 
 
 class WalkingNode:
