@@ -10,11 +10,16 @@ recordings start: a recorder joining a session a moment after the publishers mis
 different number of each key's first messages, so the recorded outputs are a window of
 what the plugin sent. A key is reproduced when no pair differs and at most
 ``max_shift`` messages on either side are left unpaired (at the start or end).
+
+Beside the verdict, every key reports how close its pairs are: the largest ``|a - b|`` of
+each numeric field over all pairs (``KeyDiff.max_abs``, list indices folded: ``points``,
+not ``points[3]``), within the tolerance or not, to state a tolerance from a measurement.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import re
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -23,6 +28,7 @@ import numpy as np
 from vmrt.messages import Message
 
 DEFAULT_IGNORE = ("stamp", "seq")
+_INDEX = re.compile(r"\[\d+\]")
 
 
 @dataclass
@@ -37,6 +43,15 @@ class KeyDiff:
     max_shift: int = 0
     examples: list[str] = field(default_factory=list)  # "#i field.path: a != b"
     fields: dict[str, int] = field(default_factory=dict)  # field path -> differing pairs
+    max_abs: dict[str, float] = field(default_factory=dict)  # numeric field path -> largest |a - b| of the pairs
+
+    @property
+    def largest(self) -> tuple[str, float]:
+        """(field, |a - b|) of the largest numeric difference over the pairs; ("", 0.0) if none."""
+        if not self.max_abs:
+            return "", 0.0
+        k = max(self.max_abs, key=lambda f: self.max_abs[f])
+        return k, self.max_abs[k]
 
     @property
     def ok(self) -> bool:
@@ -44,9 +59,11 @@ class KeyDiff:
                 and self.unpaired_actual <= self.max_shift)
 
 
-def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: set[str], out: list[tuple[str, str]]
-                ) -> None:
-    """Append ``(field path, description)`` for every difference between ``a`` and ``b``."""
+def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: set[str], out: list[tuple[str, str]],
+                spread: dict[str, float] | None = None) -> None:
+    """Append ``(field path, description)`` for every difference between ``a`` and ``b``;
+    with ``spread``, also keep there the largest ``|a - b|`` of each numeric field (equal
+    values, infinities and NaN included, count as 0; NaN against a number as inf)."""
     if isinstance(a, Message) and isinstance(b, Message):
         if type(a) is not type(b):
             out.append((path or "<type>", f"{a.TYPE} != {b.TYPE}"))
@@ -55,7 +72,7 @@ def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: 
             if f.name in ignore:
                 continue
             diff_values(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}" if path else f.name,
-                        atol=atol, rtol=rtol, ignore=ignore, out=out)
+                        atol=atol, rtol=rtol, ignore=ignore, out=out, spread=spread)
         return
     if isinstance(a, (bytes, bytearray)) or isinstance(b, (bytes, bytearray)):
         if bytes(a) != bytes(b):
@@ -66,7 +83,7 @@ def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: 
             if k not in a or k not in b:
                 out.append((f"{path}.{k}", "missing on one side"))
             else:
-                diff_values(a[k], b[k], f"{path}.{k}", atol=atol, rtol=rtol, ignore=set(), out=out)
+                diff_values(a[k], b[k], f"{path}.{k}", atol=atol, rtol=rtol, ignore=set(), out=out, spread=spread)
         return
     numeric = (int, float, np.ndarray, np.generic)
     if isinstance(a, (list, tuple)) and isinstance(b, (list, tuple)) and not all(
@@ -75,7 +92,7 @@ def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: 
             out.append((path, f"length {len(a)} != {len(b)}"))
             return
         for i, (x, y) in enumerate(zip(a, b)):
-            diff_values(x, y, f"{path}[{i}]", atol=atol, rtol=rtol, ignore=set(), out=out)
+            diff_values(x, y, f"{path}[{i}]", atol=atol, rtol=rtol, ignore=set(), out=out, spread=spread)
         return
     if isinstance(a, (bool, str, type(None))) or isinstance(b, (bool, str, type(None))):
         if a != b:
@@ -90,6 +107,12 @@ def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: 
     if xa.shape != xb.shape:
         out.append((path, f"shape {xa.shape} != {xb.shape}"))
         return
+    if spread is not None and xa.size:
+        with np.errstate(invalid="ignore"):  # inf - inf
+            d = np.where((xa == xb) | (np.isnan(xa) & np.isnan(xb)), 0.0, np.abs(xa - xb))
+        d = float(np.max(np.where(np.isnan(d), np.inf, d)))
+        k = _INDEX.sub("", path)
+        spread[k] = max(spread.get(k, 0.0), d)
     close = np.isclose(xa, xb, atol=atol, rtol=rtol, equal_nan=True)
     if not bool(np.all(close)):
         err = float(np.nanmax(np.abs(xa - xb)[~close])) if xa.ndim else abs(float(xa) - float(xb))
@@ -134,7 +157,7 @@ def compare_streams(expected: dict[str, list[Message]], actual: dict[str, list[M
         for i in idx:
             x, y = e[i], a[i + s]
             diffs: list[tuple[str, str]] = []
-            diff_values(x, y, "", atol=atol, rtol=rtol, ignore=ign, out=diffs)
+            diff_values(x, y, "", atol=atol, rtol=rtol, ignore=ign, out=diffs, spread=d.max_abs)
             if diffs:
                 d.differing += 1
                 for p, _ in diffs:
