@@ -1,6 +1,6 @@
 """Latency of the visual servo loop across the real processes: camera image -> cmd/com_velocity.
 
-Run:  python tools/bench_servo.py            (about 4 minutes; ~40 s more if the memory is not cached)
+Run:  python tools/bench_servo.py            (about 3 minutes; ~40 s more if the memory is not cached)
       python tools/bench_servo.py --quick    (under a minute: 10 Hz, PBVS, 6 s, a small memory)
 
 What it measures (issue 13's benchmark). The ``perception`` and ``pbvs`` / ``ibvs`` plugins
