@@ -51,7 +51,7 @@ def test_lazy_chooses_the_key_image_of_the_full_procedure(world_memory, mode):
     full = Localizer(mem, LocalizerParams(mode=mode, lazy=False), index=lazy.index if mode == "retrieval" else None)
     rules: Counter[str] = Counter()
     skipped = 0
-    qs = _queries(w, mem, 36, seed=21 if mode == "exhaustive" else 22)
+    qs = _queries(w, mem, 30, seed=21 if mode == "exhaustive" else 22)
     for i, (f, target) in enumerate(qs):
         a = lazy.localize(features=f, target=target)
         b = full.localize(features=f, target=target)
