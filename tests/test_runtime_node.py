@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from vmrt import messages as m
@@ -86,3 +87,33 @@ def test_clock_timers_and_reset():
     c.advance(0.0)  # the simulation was reset: timers re-based, not stalled for 1 s
     c.advance(0.1)
     assert c.due_timers() == ["a"]
+
+
+def test_an_input_that_does_not_wake_the_loop_is_read_with_latest():
+    """wake=False: no event per message; node.latest() gives the newest, the same one again
+    until a newer arrives; the ones overtaken count as dropped."""
+    from vmrt.plugin import Input, Output, plugin
+    from vmrt.testing import MockNode
+
+    seen = []
+
+    @plugin(name="latest_reader", inputs={"js": Input("joint_states", m.JointState, queue=1, wake=False),
+                                          "tick": Input("example/ticks", m.Event)},
+            outputs={"out": Output("example/out", m.Event)})
+    def reader(node, params):
+        for ev in node.events():
+            seen.append(ev.name)
+            js = node.latest("js")
+            node.send("out", m.Event(kind="read", data={"seq": -1 if js is None else js.seq}))
+
+    node = MockNode(reader)
+    node.start()
+    node.feed("tick", m.Event(kind="t"))
+    for i in range(3):
+        node.feed("js", m.JointState(names=["a"], position=np.array([float(i)]), seq=i))
+    node.feed("tick", m.Event(kind="t"))
+    node.feed("tick", m.Event(kind="t"))
+    node.run_until_idle()
+    assert seen == ["tick", "tick", "tick"]  # the joint states woke nothing
+    assert [e.data["seq"] for e in node.sent["out"]][1:] == [2, 2]
+    assert node.dropped["joint_states"] == 2 and node.received["joint_states"] == 3

@@ -323,8 +323,8 @@ def _yaw_at(xy: np.ndarray, i: int) -> float:
     inputs={
         "servo_state": Input("servo/state", m.ServoState, queue=1, doc="path-following progress"),
         "sim_events": Input("sim/events", m.Event, required=False, doc="fall / reset -> recovery"),
-        "camera_pose": Input("ground_truth/camera_pose", m.Pose, queue=1, required=False,
-                             doc="evaluation only: the final error and the walked path"),
+        "camera_pose": Input("ground_truth/camera_pose", m.Pose, queue=1, required=False, wake=False,
+                             doc="evaluation only: the final error and the walked path (read at each tick)"),
     },
     outputs={
         "path": Output("servo/path", m.FollowRequest, latched=True, doc="the path the servoing node follows"),
@@ -351,9 +351,10 @@ def run(node, params: MissionParams) -> None:
         if ev.kind == "request":
             ev.reply(mission.start(ev.value.target, now))
         elif ev.kind == "input":
-            {"servo_state": mission.on_servo, "sim_events": mission.on_event}.get(
-                ev.name, lambda v, _t: mission.on_camera_pose(v))(ev.value, now)
+            {"servo_state": mission.on_servo, "sim_events": mission.on_event}[ev.name](ev.value, now)
         elif ev.kind == "timer":
+            if (pose := node.latest("camera_pose")) is not None:
+                mission.on_camera_pose(pose)
             if pending is not None and _services_up(node, t_wall0, params):
                 mission.start(pending, now)
                 pending = None

@@ -154,6 +154,7 @@ class Perception:
         tm = self.tracker.timings_ms
         self.timings_ms = {"gray": 1e3 * (t1 - t0), "track": tm["track"], "detect": tm["detect"],
                            "describe": 1e3 * (t3 - t2), "total": 1e3 * (t4 - t0)}
+        msg.compute_ms = self.timings_ms["total"]
         return msg
 
 

@@ -22,6 +22,7 @@ itself through the ``vmrt_servo_laws`` hook).
 from __future__ import annotations
 
 import math
+import time
 from pathlib import Path
 
 import numpy as np
@@ -35,7 +36,8 @@ from vmrt_plugins.memory_params import MemoryParams
 
 INPUTS = {
     "features": Input("perception/features", m.Features, queue=1, doc="the current image's points (perception)"),
-    "joint_states": Input("joint_states", m.JointState, queue=1, doc="HeadYaw, HeadPitch for eq. (3)-(4)"),
+    "joint_states": Input("joint_states", m.JointState, queue=1, wake=False,
+                          doc="HeadYaw, HeadPitch for eq. (3)-(4) (read at each frame)"),
     "path": Input("servo/path", m.FollowRequest, queue=1, latched=True, doc="the visual path (mission)"),
 }
 OUTPUTS = {
@@ -128,6 +130,7 @@ class Servo:
         """One iteration: (VelocityCommand, Twist, ServoState)."""
         from vmrt.vision import Features
 
+        t0 = time.perf_counter()
         feats = None
         if f.method != self.mem.feature_method:
             self._warn_once("method", f"features of method {f.method!r}, the memory's are "
@@ -149,7 +152,8 @@ class Servo:
                              epsilon_px=_finite(s.epsilon_px), h=float(s.h), n_points=int(s.n_points),
                              below_threshold_count=int(s.below_threshold_count), iteration=int(s.iteration),
                              t_norm=_finite(s.t_norm), theta_deg=_finite(s.theta_deg), law=s.law,
-                             image_stamp=float(f.stamp), text=s.event, stamp=f.stamp)
+                             image_stamp=float(f.stamp), text=s.event, stamp=f.stamp,
+                             compute_ms=1e3 * (time.perf_counter() - t0))
         return cmd, twist, state
 
 
@@ -168,10 +172,10 @@ def _serve(node, p, law) -> None:
         if ev.kind != "input":
             continue
         if ev.name == "features":
+            if (js := node.latest("joint_states")) is not None:
+                servo.on_joint_states(js)
             for port, msg in zip(("cmd", "twist", "state"), servo.on_features(ev.value), strict=True):
                 node.send(port, msg)
-        elif ev.name == "joint_states":
-            servo.on_joint_states(ev.value)
         elif ev.name == "path":
             why = servo.on_path(ev.value)
             if why:

@@ -22,8 +22,9 @@ from vmrt.plugin import Input, Output
 
 INPUTS = {
     "cmd": Input("cmd/com_velocity", m.VelocityCommand, queue=1, doc="CoM velocity reference (eq. 4)"),
-    "joint_states": Input("joint_states", m.JointState, queue=1, doc="measured joints"),
-    "torso_pose": Input("ground_truth/torso_pose", m.Pose, queue=1, required=False, doc="trunk pose (optional)"),
+    "joint_states": Input("joint_states", m.JointState, queue=1, wake=False, doc="measured joints (read each tick)"),
+    "torso_pose": Input("ground_truth/torso_pose", m.Pose, queue=1, required=False, wake=False,
+                        doc="trunk pose (optional; read each tick)"),
     "events": Input("sim/events", m.Event, required=False, doc="reset -> gait reset (optional)"),
 }
 OUTPUTS = {"joint_targets": Output("joint_targets", m.JointTargets, doc="position servo targets (rad)")}
@@ -104,15 +105,14 @@ class WalkingNode:
 def run_walking(node, params: WalkingParams, controller) -> None:
     """The event loop of a walking plugin around ``controller``."""
     w = WalkingNode(controller, params)
-    handlers = {
-        "cmd": lambda msg: w.on_command(msg, node.now()),
-        "joint_states": w.on_joint_states,
-        "torso_pose": w.on_torso_pose,
-        "events": w.on_event,
-    }
+    handlers = {"cmd": lambda msg: w.on_command(msg, node.now()), "events": w.on_event}
     node.every(1.0 / params.rate_hz, "tick")
     for ev in node.events():
         if ev.kind == "input":
             handlers[ev.name](ev.value)
         elif ev.kind == "timer":
+            if (js := node.latest("joint_states")) is not None:
+                w.on_joint_states(js)
+            if (pose := node.latest("torso_pose")) is not None:
+                w.on_torso_pose(pose)
             node.send("joint_targets", w.tick(node.now()))

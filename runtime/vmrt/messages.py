@@ -294,6 +294,7 @@ class Features(Message):
     ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
     tracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (N,) from the previous frame
     descriptors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.uint8))  # (N, D)
+    compute_ms: float = 0.0  # wall ms the perception node spent on this image
 
 
 @message("vmrt.ServoState", version=2)  # 2: status, errors, image stamp, path
@@ -322,6 +323,7 @@ class ServoState(Message):
     law: str = ""  # pbvs | ibvs
     image_stamp: float = 0.0
     text: str = ""
+    compute_ms: float = 0.0  # wall ms of this iteration in the servoing node
 
 
 @message("vmrt.FollowRequest")

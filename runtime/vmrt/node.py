@@ -68,6 +68,7 @@ class Node:
         self._tokens: queue.SimpleQueue = queue.SimpleQueue()
         self._pending = {n: collections.deque(maxlen=max(1, i.queue)) for n, i in spec.inputs.items()}
         self._taken = dict.fromkeys(spec.inputs, 0)  # per input: messages the loop took
+        self._latest: dict[str, Message] = {}  # wake=False inputs: the newest message read
         self._lock = threading.Lock()
         #: output port -> (message type, key suffix)
         self._outputs = {p: (o.type, self.keys[p]) for p, o in spec.outputs.items()}
@@ -121,7 +122,28 @@ class Node:
             put(token)
             received[key] += 1
 
-        return deliver
+        def keep(item: Any) -> None:  # a wake=False input: held for node.latest(), no event
+            append(item)
+            received[key] += 1
+
+        return deliver if self.spec.inputs[port].wake else keep
+
+    def latest(self, port: str) -> Message | None:
+        """The newest message of input ``port`` (declared ``wake=False``), or None if none came;
+        the same message again until a newer one arrives (older ones count as dropped)."""
+        dq = self._pending[port]
+        item = None
+        while dq:
+            try:
+                item = dq.popleft()
+            except IndexError:
+                break
+        if item is not None:
+            self._taken[port] += 1
+            msg = item if isinstance(item, Message) else self._decode(port, item)
+            if msg is not None:
+                self._latest[port] = msg
+        return self._latest.get(port)
 
     @property
     def dropped(self) -> collections.Counter:

@@ -46,7 +46,9 @@ class Input:
     ``required=False`` marks an input the node works without (validation does not ask
     for a provider). ``latched=True``: a node that subscribes after the last message was
     published still receives it, from a ``latched`` output (ROS's transient-local; Zenoh's
-    advanced publisher cache and subscriber history)."""
+    advanced publisher cache and subscriber history). ``wake=False``: the input never wakes the
+    event loop; the plugin reads its newest message with ``node.latest(port)`` when it needs
+    it (joint states at 100 Hz for a loop that runs on camera frames)."""
 
     key: str
     type: type[Message]
@@ -54,6 +56,7 @@ class Input:
     doc: str = ""
     required: bool = True
     latched: bool = False
+    wake: bool = True
 
 
 @dataclass(frozen=True)
