@@ -418,3 +418,66 @@ def test_a_node_that_ends_the_session_gives_its_exit_status(tmp_path, ender, cod
     assert time.monotonic() - t0 < 30
     assert f"{ender['name']} ended the session (exit code {code})" in r.stdout
     assert "ticker: running" in r.stdout
+
+
+def test_a_stopped_node_is_seen_stalled_and_restarted(tmp_path):
+    """SIGSTOP a node: it sends no status any more; after stall_s it is shown stalled, killed
+    and restarted (its restart policy), and the session goes on and ends cleanly."""
+    import yaml
+
+    cfg = tmp_path / "stall.yaml"
+    cfg.write_text(yaml.safe_dump({"namespace": "stalltest", "nodes": [
+        {"name": "ticker", "plugin": "ticker", "params": {"rate_hz": 20}, "restart": {"policy": "on-failure",
+                                                                                      "stall_s": 3.0}},
+        {"name": "relay", "plugin": "relay"}]}))
+    proc, lines = _start_vmrt_up(cfg, "--duration", "40")
+    try:
+        assert _wait(lambda: "ticker" in _node_pids(lines), 30), "\n".join(lines)
+        pid = _node_pids(lines)["ticker"]
+        time.sleep(1.0)
+        os.kill(pid, signal.SIGSTOP)
+        assert _wait(lambda: any("ticker" in line and "stalled: no liveliness or status" in line for line in lines),
+                     20), "\n".join(lines)
+        assert _wait(lambda: _node_pids(lines).get("ticker", pid) != pid
+                     or sum("ticker: running" in line for line in lines) >= 2, 20), "\n".join(lines)
+    finally:
+        os.killpg(proc.pid, signal.SIGTERM)
+        proc.wait(60)
+    assert _gone(pid)
+    assert proc.returncode == 0, "\n".join(lines)
+
+
+def test_exit_status_counts_a_node_waiting_to_restart_and_survives_a_forged_status(tmp_path):
+    """A node that crashed and waits in back-off when the session stops counts as failed
+    (exit 1); a forged status message (wrong counter types) does not take the launcher down."""
+    import yaml
+
+    from vmrt import bus, codec
+
+    cfg = tmp_path / "backoff.yaml"
+    cfg.write_text(yaml.safe_dump({"namespace": "backofftest", "nodes": [
+        {"name": "ticker", "plugin": "ticker", "params": {"rate_hz": 20}},
+        {"name": "boom", "plugin": "crasher", "params": {"after_s": 0.3},
+         "restart": {"policy": "on-failure", "max_restarts": 5, "backoff_s": 60, "backoff_max_s": 60}}]}))
+    proc, lines = _start_vmrt_up(cfg, "--duration", "12")
+    try:
+        assert _wait(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines), 30), \
+            "\n".join(lines)
+        endpoints = bus.read_session_file("backofftest")
+        s = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=endpoints))
+        try:
+            forged = m.NodeStatus(node="ticker", plugin="ticker", pid=_node_pids(lines)["ticker"])
+            forged.published = {"example/ticks": "many"}  # a string where the table sums ints
+            header, payload = codec.encode(forged)
+            for _ in range(5):
+                s.put(bus.key("backofftest", "@status/ticker"), payload, attachment=header)
+                time.sleep(0.2)
+        finally:
+            s.close()
+        proc.wait(60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.returncode == 1, "\n".join(lines)
+    assert any("failed: boom" in line for line in lines), "\n".join(lines)
+    assert not any("Traceback" in line for line in lines if not line.startswith("[boom]")), "\n".join(lines)

@@ -62,6 +62,9 @@ class RestartPolicy(_Strict):
 
     policy: Literal["never", "on-failure", "always"] = "on-failure"
     max_restarts: int = Field(5, ge=0, le=10000, description="restarts allowed before the node is given up")
+    stall_s: float | None = Field(15.0, gt=0, le=3600, description="a node that has sent no status (once a second, "
+                                  "from a thread of its own) this long is stalled (a stopped or hung process): with "
+                                  "on-failure or always it is killed and restarted; null: never judged stalled")
     backoff_s: float = Field(0.5, ge=0, le=3600, description="delay before the first restart, doubled each time")
     backoff_max_s: float = Field(10.0, ge=0, le=3600)
 

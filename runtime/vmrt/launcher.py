@@ -58,6 +58,8 @@ class NodeProc:
     _last: tuple[float, int, int] | None = None
     reader: threading.Thread | None = None
     history: list[str] = field(default_factory=list)  # state transitions, for tests and logs
+    last_seen: float = 0.0  # monotonic time of the node's last liveliness or status message
+    killed_at_grace: bool = False  # SIGKILLed at shutdown after ignoring SIGTERM (reported, not a failure)
 
     @property
     def pid(self) -> int | None:
@@ -131,6 +133,7 @@ class Launcher:
                 return
             n.alive_token = sample.kind == zenoh.SampleKind.PUT
             if n.alive_token and n.state == "starting":
+                n.last_seen = time.monotonic()
                 self._set_state(n, "running")
             elif n.state.startswith("remote"):  # a node of another host, seen on the bus
                 self._set_state(n, "remote up" if n.alive_token else "remote down")
@@ -155,13 +158,16 @@ class Launcher:
             st = bus.decode_sample(sample)
         except DecodeError:
             return
-        if not isinstance(st, NodeStatus):
-            return
+        if not isinstance(st, NodeStatus) or not _counters_ok(st):
+            return  # untrusted: a forged or broken status never reaches the table
         with self._lock:
             n = self.nodes.get(st.node)
-            if n is None:
+            if n is None or (n.pid is not None and st.pid != n.pid):
                 return
             now = time.monotonic()
+            n.last_seen = now
+            if n.state == "stalled":
+                self._set_state(n, "running")
             out_total, in_total = sum(st.published.values()), sum(st.received.values())
             if n._last is not None and now > n._last[0]:
                 dt = now - n._last[0]
@@ -186,6 +192,7 @@ class Launcher:
         n.exit_code = None
         n.alive_token = False
         n._last = None
+        n.last_seen = time.monotonic()  # the stall clock starts with the process
         self._set_state(n, "starting")
         n.reader = threading.Thread(target=self._pump, args=(n, n.proc), daemon=True, name=f"log-{n.cfg.name}")
         n.reader.start()
@@ -217,9 +224,10 @@ class Launcher:
         for n in self.nodes.values():
             if n.state.startswith("remote"):
                 continue
-            if n.proc is not None and n.state in ("starting", "running"):
+            if n.proc is not None and n.state in ("starting", "running", "stalled"):
                 code = n.proc.poll()
                 if code is None:
+                    self._check_stall(n, now)
                     continue
                 n.exit_code = code
                 if n.reader is not None:
@@ -245,6 +253,22 @@ class Launcher:
                 n.restarts += 1
                 self._spawn(n)
 
+    def _check_stall(self, n: NodeProc, now: float) -> None:
+        """A running node that has sent no status (every node does, once a second, from a
+        thread of its own) for ``restart.stall_s`` is stalled (a stopped or hung process; Zenoh
+        drops its liveliness token only ~10 s later): said once; with a restart policy it is
+        killed, which the next check restarts."""
+        limit = n.cfg.restart.stall_s
+        if limit is None or n.state not in ("running", "stalled") or now - n.last_seen < limit:
+            return
+        if n.state != "stalled":
+            self._set_state(n, "stalled")
+            self.say(f"{n.cfg.name} ({n.pid}) stalled: no liveliness or status for {now - n.last_seen:.0f} s",
+                     style="yellow")
+            if n.cfg.restart.policy != "never":
+                self.say(f"{n.cfg.name} ({n.pid}): killing the stalled process to restart it", style="yellow")
+                _killpg(n.proc, signal.SIGKILL)
+
     def _running(self) -> list[NodeProc]:
         return [n for n in self.nodes.values() if n.proc is not None and n.proc.poll() is None]
 
@@ -268,7 +292,7 @@ class Launcher:
         with self._lock:
             for n in self.nodes.values():
                 st_style = {"running": "green", "remote up": "green", "failed": "red", "remote down": "red",
-                            "backoff": "yellow"}.get(n.state, "")
+                            "backoff": "yellow", "stalled": "yellow"}.get(n.state, "")
                 bad = sum(n.status.decode_errors.values()) if n.status else 0
                 dropped = sum(n.status.dropped.values()) if n.status else 0  # by latest-only inputs, say
                 t.add_row(Text(n.cfg.name, style=n.colour), n.cfg.plugin, str(n.pid or "-"),
@@ -339,11 +363,18 @@ class Launcher:
             self._stop_group(group)
         for n in self.nodes.values():
             if n.proc is not None:
-                n.proc.wait()
+                code = n.proc.wait()
                 if n.reader is not None:
                     n.reader.join(timeout=1.0)
                 if n.state == "stopping":
-                    n.state = "stopped"
+                    # a node that fails its own shutdown (a recorder that cannot finalize) failed
+                    ok = code in (0, -signal.SIGTERM, -signal.SIGINT) or n.killed_at_grace
+                    n.exit_code = code
+                    self._set_state(n, "stopped" if ok else "failed")
+                    if not ok:
+                        self.say(f"{n.cfg.name} failed at shutdown: exit code {code}", style="red")
+            if n.state == "backoff":  # it had crashed and was waiting to be restarted
+                self._set_state(n, "failed")
         for h in self._handles:
             try:
                 h.undeclare()
@@ -367,6 +398,7 @@ class Launcher:
         for n in nodes:
             if n.proc.poll() is None:
                 self.say(f"{n.cfg.name} ({n.pid}) ignored SIGTERM for {grace:g} s: SIGKILL", style="yellow")
+                n.killed_at_grace = True
             _killpg(n.proc, signal.SIGKILL)  # also reaches anything the node started itself
 
     def run(self, duration: float | None = None) -> int:
@@ -385,6 +417,14 @@ class Launcher:
         if self.ended_by is not None:  # its exit status is the session's (unless another node failed)
             return 1 if failed or self.ended_by.exit_code else 0
         return 1 if failed else 0
+
+
+def _counters_ok(st: NodeStatus) -> bool:
+    """A status whose counters are what the table sums: key -> int (a forged status is not)."""
+    for d in (st.published, st.received, st.decode_errors, st.dropped):
+        if not isinstance(d, dict) or not all(isinstance(k, str) and type(v) is int for k, v in d.items()):
+            return False
+    return isinstance(st.node, str) and type(st.pid) is int
 
 
 def _killpg(proc: subprocess.Popen, sig: int) -> None:
