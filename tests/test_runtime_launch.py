@@ -463,8 +463,7 @@ def test_exit_status_counts_a_node_waiting_to_restart_and_survives_a_forged_stat
     try:
         assert _wait(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines), 30), \
             "\n".join(lines)
-        endpoints = bus.read_session_file("backofftest")
-        s = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=endpoints))
+        s = bus.open_session(bus.tool_settings("backofftest", None))
         try:
             forged = m.NodeStatus(node="ticker", plugin="ticker", pid=_node_pids(lines)["ticker"])
             forged.published = {"example/ticks": "many"}  # a string where the table sums ints

@@ -125,6 +125,9 @@ class ZenohSettings:
     config_file: str | None = None  # a Zenoh JSON5 config (TLS, auth); our keys override it
     multicast_scouting: bool = False
     shared_memory: bool = True  # Zenoh's own default; False really turns it off
+    #: Zenoh user/password authentication: {"user", "password", "dictionary_file"} (the
+    #: session's credentials, see :func:`new_credentials`), or None
+    auth: dict | None = None
 
     def to_json(self) -> dict:
         return dict(self.__dict__)
@@ -157,6 +160,9 @@ def zenoh_config(s: ZenohSettings):
     conf.insert_json5("transport/shared_memory/enabled", json.dumps(s.shared_memory))
     # samples carry an HLC timestamp: latched outputs (Zenoh's advanced publisher cache) need it
     conf.insert_json5("timestamping/enabled", "true")
+    if s.auth:  # every link presents these credentials and accepts only those of the dictionary
+        conf.insert_json5("transport/auth/usrpwd", json.dumps(
+            {"user": s.auth["user"], "password": s.auth["password"], "dictionary_file": s.auth["dictionary_file"]}))
     return conf
 
 
@@ -173,48 +179,79 @@ def open_session(s: ZenohSettings):
 
 
 # --------------------------------------------------------------------------- session files
-# A running `vmrt up` writes where it listens, so that `vmrt topics/echo/hz` find it.
+# A running `vmrt up` writes where it listens, and the session's credentials, into a file
+# only its user can read, so that `vmrt topics/echo/hz/record/goto` of the same user find
+# and join it; nobody else can (docs/security.md).
 
 
 def session_dir() -> Path:
+    """Where sessions leave their files: $XDG_RUNTIME_DIR/vmrt/sessions or ~/.cache/vmrt/sessions,
+    made private to the user (0700)."""
     base = os.environ.get("XDG_RUNTIME_DIR") or os.path.join(os.path.expanduser("~"), ".cache")
-    return Path(base) / "vmrt" / "sessions"
+    d = Path(base) / "vmrt" / "sessions"
+    d.mkdir(parents=True, exist_ok=True, mode=0o700)
+    os.chmod(d, 0o700)
+    return d
 
 
-def write_session_file(namespace: str, endpoints: list[str], pid: int) -> Path:
-    d = session_dir()
-    d.mkdir(parents=True, exist_ok=True)
-    p = d / f"{namespace}.json"
-    p.write_text(json.dumps({"namespace": namespace, "endpoints": endpoints, "pid": pid}))
+def _write_private(path: Path, text: str) -> None:
+    """Write ``text`` to ``path`` readable and writable by the owner only (atomically)."""
+    tmp = path.with_name(path.name + f".{os.getpid()}.tmp")
+    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_TRUNC, 0o600)
+    with os.fdopen(fd, "w") as f:
+        f.write(text)
+    os.replace(tmp, path)
+
+
+def new_credentials(namespace: str, pid: int) -> dict:
+    """Fresh credentials for one session: a user and a random password, and the Zenoh
+    dictionary file (0600) that makes every link of the session demand them."""
+    import secrets
+
+    user, password = f"vmrt-{namespace}", secrets.token_urlsafe(24)
+    path = session_dir() / f"{namespace}.{pid}.auth"
+    _write_private(path, f"{user}:{password}\n")
+    return {"user": user, "password": password, "dictionary_file": str(path)}
+
+
+def write_session_file(namespace: str, endpoints: list[str], pid: int, auth: dict | None = None) -> Path:
+    p = session_dir() / f"{namespace}.json"
+    _write_private(p, json.dumps({"namespace": namespace, "endpoints": endpoints, "pid": pid, "auth": auth}))
     return p
 
 
-def read_session_file(namespace: str) -> list[str] | None:
-    """The endpoints of a live `vmrt up` for ``namespace``, or None."""
+def read_session_file(namespace: str) -> dict | None:
+    """The record of a live `vmrt up` for ``namespace`` (endpoints, pid, auth), or None."""
     p = session_dir() / f"{namespace}.json"
     try:
         d = json.loads(p.read_text())
         os.kill(int(d["pid"]), 0)
-    except (OSError, ValueError, KeyError):
+        d["endpoints"] = list(d["endpoints"])
+    except (OSError, ValueError, KeyError, TypeError):
         return None
-    return list(d["endpoints"])
+    return d
 
 
 def remove_session_file(namespace: str, pid: int) -> None:
     p = session_dir() / f"{namespace}.json"
     try:
-        if json.loads(p.read_text()).get("pid") == pid:
+        d = json.loads(p.read_text())
+        if d.get("pid") == pid:
             p.unlink()
     except (OSError, ValueError):
         pass
+    (session_dir() / f"{namespace}.{pid}.auth").unlink(missing_ok=True)
 
 
 def tool_settings(namespace: str, connect: list[str] | None) -> ZenohSettings:
-    """Settings for a command-line tool joining a session (``--connect`` or the session file)."""
-    endpoints = connect or read_session_file(namespace)
+    """Settings for a command-line tool joining a session: the session file's endpoints and
+    credentials, or ``--connect`` endpoints (with the session file's credentials if any)."""
+    rec = read_session_file(namespace)
+    endpoints = connect or (rec["endpoints"] if rec else None)
     if not endpoints:
         raise VmrtError(
             f"no running vmrt session for namespace {namespace!r} (start one with `vmrt up CONFIG`, "
             "or pass --connect tcp/HOST:PORT)"
         )
-    return ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:0"], connect=endpoints)
+    return ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:0"], connect=endpoints,
+                         auth=rec.get("auth") if rec else None)

@@ -126,6 +126,11 @@ class ZenohConfig(_Strict):
     #: Zenoh's shared-memory transport: payloads over 3 KB (images) pass between processes
     #: on one machine through shared memory instead of the socket (Zenoh's own default)
     shared_memory: bool = True
+    #: "session": the launcher makes credentials for this session and every link demands them
+    #: (Zenoh user/password; the session file, private to the user, hands them to `vmrt`
+    #: tools), so only the session's own processes and its user's tools join; "none": any
+    #: process that reaches an endpoint joins (docs/security.md)
+    auth: Literal["session", "none"] = "none"
 
 
 class RecordingSettings(_Strict):

@@ -93,22 +93,25 @@ class Launcher:
         self.sim_clock: tuple[float, float] | None = None  # (simulated time, real-time factor)
         self.ended_by: NodeProc | None = None  # the ends_session node whose exit ended the session
         self.mission: MissionState | None = None  # the latest mission state, for the table
+        self.auth: dict | None = None  # the session's credentials (zenoh.auth: session)
 
     # -- Zenoh --------------------------------------------------------------------------
     def _launcher_settings(self) -> ZenohSettings:
         z = self.cfg.zenoh
         listen = list(z.listen) or [f"tcp/127.0.0.1:{bus.free_tcp_port()}"]
         return ZenohSettings(mode=z.mode, listen=listen if z.mode == "peer" else [], connect=list(z.connect),
-                             config_file=z.config_file, shared_memory=z.shared_memory)
+                             config_file=z.config_file, shared_memory=z.shared_memory, auth=self.auth)
 
     def node_settings(self) -> ZenohSettings:
         z = self.cfg.zenoh
         local = [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]") for e in self.endpoints]
         return ZenohSettings(mode=z.mode, listen=["tcp/127.0.0.1:0"] if z.mode == "peer" else [],
                              connect=local + [c for c in z.connect if c not in local],
-                             config_file=z.config_file, shared_memory=z.shared_memory)
+                             config_file=z.config_file, shared_memory=z.shared_memory, auth=self.auth)
 
     def _open_bus(self) -> None:
+        if self.cfg.zenoh.auth == "session":
+            self.auth = bus.new_credentials(self.cfg.namespace, os.getpid())
         settings = self._launcher_settings()
         self.session = bus.open_session(settings)
         self.endpoints = settings.listen or settings.connect
@@ -121,7 +124,7 @@ class Launcher:
         if any(self._spec(n) is not None and MissionState in (o.type for o in self._spec(n).outputs.values())
                for n in self.nodes.values()):
             self._handles.append(self.session.declare_subscriber(bus.key(ns, MISSION_STATE), self._on_mission))
-        bus.write_session_file(ns, self.endpoints, os.getpid())
+        bus.write_session_file(ns, self.endpoints, os.getpid(), self.auth)
 
     def _on_liveliness(self, sample) -> None:
         import zenoh

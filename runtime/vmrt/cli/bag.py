@@ -112,9 +112,8 @@ def replay(
     from vmrt.recording.session import Replayer
 
     ns = namespace or rec.namespace or "nao"
-    endpoints = list(connect or []) or bus.read_session_file(ns)
-    if endpoints:
-        settings = bus.ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:0"], connect=endpoints)
+    if connect or bus.read_session_file(ns):
+        settings = bus.tool_settings(ns, connect)
     else:  # no session running: listen on loopback so that one can join
         settings = bus.ZenohSettings(mode="peer", listen=[f"tcp/127.0.0.1:{bus.free_tcp_port()}"])
         out.print(f"[vmrt] no running session for {ns!r}: publishing on {settings.listen[0]}", markup=False)
