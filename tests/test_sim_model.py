@@ -72,7 +72,7 @@ def test_hip_yaw_pitch_coupling_holds():
 
 
 def test_mjcf_and_urdf_agree():
-    pin = pytest.importorskip("pinocchio")
+    import pinocchio as pin
     pm = pin.buildModelFromUrdf(str(NAO_URDF), pin.JointModelFreeFlyer())
     pd = pm.createData()
     m = mujoco.MjModel.from_xml_path(str(NAO_MJCF))

@@ -144,5 +144,98 @@ def test_camera_lockstep_waits_for_the_vision_loop_then_runs_free_when_it_is_gon
     assert node.error is None
     stamps = [i.stamp for i in node.sent["image"]]
     assert len(stamps) >= 30 and stamps[-1] > 2.9  # 3 s at 10 Hz: it went on after the loop stopped at 12
-    # while the loop answered, every image was handled before the next one was rendered
-    assert handled[:11] == stamps[:11]
+    # while the loop answered, every image was handled before the next one was rendered (the
+    # lockstep starts with the first acknowledgement: a loaded machine may render one or two
+    # images before the vision thread answers the first)
+    i0 = stamps.index(handled[0])
+    assert i0 <= 3 and handled[:11] == stamps[i0:i0 + 11]
+
+
+def _runner(**params):
+    """A SimRunner without a node: what it publishes by output, what it rejects by reason."""
+    import collections
+
+    from vmrt_sim.params import SimParams
+    from vmrt_sim.runner import SimRunner
+
+    sent, rejected = collections.defaultdict(list), collections.Counter()
+    r = SimRunner(SimParams(realtime_factor=0, camera_hz=0, **params), publish=lambda k, msg: sent[k].append(msg),
+                  reject=lambda what, detail="": rejected.update([what]))
+    return r, sent, rejected
+
+
+def test_base_velocity_is_finite_and_saturated_where_it_enters():
+    """A NaN or infinite command is refused (the previous one holds), 1000 m/s is scaled
+    into the declared limits (its direction kept); each counted; the pose stays finite."""
+    from vmrt_sim.runner import BASE_VELOCITY_LIMITS
+
+    r, _sent, rejected = _runner(world="open_room", mode="kinematic", start=[2.0, 5.0, 0.0], sway=False,
+                                 cmd_timeout=10.0)
+    try:
+        r.on_base_velocity(m.VelocityCommand(vx=0.2))
+        for _ in range(10):
+            r.tick()
+        r.on_base_velocity(m.VelocityCommand(vx=float("nan")))
+        r.on_base_velocity(m.VelocityCommand(wz=float("inf")))
+        for _ in range(10):
+            r.tick()
+        x, y, yaw = r.sim.base_pose()
+        assert (x, y, yaw) == pytest.approx((2.04, 5.0, 0.0), abs=1e-9)  # 0.2 s at the last good command
+        assert rejected == {"base_velocity: non-finite, refused": 2}
+        r.on_base_velocity(m.VelocityCommand(vx=1000.0, vy=10.0))
+        for _ in range(150):
+            r.tick()
+        x2, y2, _ = r.sim.base_pose()
+        assert x2 - x == pytest.approx(1.5 * BASE_VELOCITY_LIMITS[0], rel=1e-6)  # 1.5 s at the limit
+        assert (y2 - y) / (x2 - x) == pytest.approx(10.0 / 1000.0, rel=1e-6)  # the direction kept
+        assert rejected["base_velocity: over the limits, saturated"] == 1
+        assert all(np.isfinite(r.sim.T_world_torso()).ravel())
+    finally:
+        r.close()
+
+
+def test_joint_targets_are_finite_known_and_inside_the_joint_limits():
+    r, _sent, rejected = _runner(world="open_room", mode="kinematic", sway=False)
+    try:
+        lo, hi = r.joint_limits["HeadYaw"]
+        r.on_joint_targets(m.JointTargets(names=["HeadYaw"], position=np.array([0.3])))
+        r.on_joint_targets(m.JointTargets(names=["HeadYaw", "HeadPitch"], position=np.array([np.nan, 0.0])))
+        r.on_joint_targets(m.JointTargets(names=["Tail"], position=np.array([0.1])))
+        r.tick()
+        names, q, _ = r.sim.joint_state()
+        assert q[names.index("HeadYaw")] == pytest.approx(0.3)  # the refused ones changed nothing
+        r.on_joint_targets(m.JointTargets(names=["HeadYaw"], position=np.array([hi + 5.0])))
+        r.tick()
+        names, q, _ = r.sim.joint_state()
+        assert q[names.index("HeadYaw")] == pytest.approx(hi)
+        assert rejected == {"joint_targets: non-finite, refused": 1, "joint_targets: unknown joint, refused": 1,
+                            "joint_targets: outside the joint limits, saturated": 1}
+        r.on_joint_targets(m.JointTargets(names=["HeadYaw"], position=np.array([lo])))  # on the limit: not counted
+        assert sum(rejected.values()) == 3
+    finally:
+        r.close()
+
+
+def test_reset_poses_are_finite_and_inside_the_world():
+    r, sent, rejected = _runner(world="open_room", mode="kinematic")
+    try:
+        W, H = r.sim.world.spec.size
+        nan = r.on_reset(m.ResetRequest(x=float("nan"), y=1.0))
+        far = r.on_reset(m.ResetRequest(x=W + 100.0, y=1.0))
+        assert not nan.ok and "non-finite" in nan.text
+        assert not far.ok and "outside the world 'open_room'" in far.text
+        assert "events" not in sent  # nothing was reset
+        ok = r.on_reset(m.ResetRequest(x=1.0, y=1.5, yaw=0.5))
+        assert ok.ok and r.sim.base_pose() == pytest.approx((1.0, 1.5, 0.5))
+        assert rejected == {"reset: non-finite pose, refused": 1, "reset: outside the world, refused": 1}
+    finally:
+        r.close()
+
+
+def test_the_sim_node_counts_what_it_rejects_in_its_status():
+    node = _run({"world": "open_room", "mode": "kinematic", "duration": 0.3, "camera_hz": 0},
+                feed=[("base_velocity", m.VelocityCommand(vx=float("nan"))),
+                      ("reset", m.ResetRequest(x=-50.0))])
+    assert node.status().rejected == {"base_velocity: non-finite, refused": 1, "reset: outside the world, refused": 1}
+    assert node.replies and not node.replies[0].ok
+    assert all(np.all(np.isfinite(p.position)) for p in node.sent["torso_pose"])

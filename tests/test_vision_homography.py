@@ -248,7 +248,7 @@ def test_relative_pose_with_synthetic_features_and_reference():
 
 @pytest.fixture(scope="module")
 def motorcycle():
-    data = pytest.importorskip("skimage.data")
+    from skimage import data
     left, right, _disp = data.stereo_motorcycle()
     return left, right
 
