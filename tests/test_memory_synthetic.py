@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from typer.testing import CliRunner
+
 from vmrt.memory import Localizer, LocalizerParams, load_memory, save_memory
 from vmrt.memory.build import BuildParams, build_memory
 from vmrt.memory.synthetic import LandmarkWorld, T_world_camera_at, teach_frames
@@ -102,6 +103,7 @@ def test_branch_rule_picks_shorter_path(two_branches):
 
 def test_cli_info_plan_plot(two_branches, tmp_path):
     import typer
+
     from vmrt.cli.memory import memory_app, plan
 
     _, mem = two_branches

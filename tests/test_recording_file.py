@@ -6,14 +6,15 @@ import json
 
 import numpy as np
 import pytest
+
 from vmrt import codec
 from vmrt import messages as m
+from vmrt.config import RecordingSettings
 from vmrt.errors import VmrtError
 from vmrt.recording import transcode as tc
 from vmrt.recording.compare import compare_streams
 from vmrt.recording.reader import Recording
 from vmrt.recording.recover import recover
-from vmrt.config import RecordingSettings
 from vmrt.recording.writer import Recorder, SeqStats
 
 NS = "nao"

@@ -11,7 +11,6 @@ import pytest
 
 from vmrt import bus, codec
 from vmrt import messages as m
-from vmrt.errors import DecodeError
 from vmrt.node import ZenohNode
 from vmrt.plugin import Input, Output, plugin
 from vmrt.testing import FakeSample

@@ -22,8 +22,8 @@ from vmrt.servoing import (
     pbvs_twist,
     register_law,
 )
-from vmrt.servoing.synthetic import exact_pose
 from vmrt.servoing.laws import available_laws
+from vmrt.servoing.synthetic import exact_pose
 from vmrt_sim.model import NAO_URDF
 
 K = np.array([[544.0, 0.0, 320.0], [0.0, 544.0, 240.0], [0.0, 0.0, 1.0]])

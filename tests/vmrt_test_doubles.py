@@ -38,7 +38,7 @@ def crasher(node, params: CrasherParams):
     """Publish for after_s seconds, then crash (to test restart policies)."""
     t0 = time.monotonic()
     node.every(0.05)
-    for ev in node.events():
+    for _ev in node.events():
         node.send("out", m.Event(kind="tick", text="crasher"))
         if time.monotonic() - t0 > params.after_s:
             raise RuntimeError("crasher: crashing as asked")

@@ -12,7 +12,6 @@ import math
 
 from vmrt import messages as m
 from vmrt.plugin import Service, plugin
-
 from vmrt_plugins.memory_params import MemoryParams, PlannerParams
 
 

@@ -12,7 +12,6 @@ from __future__ import annotations
 from pydantic import Field
 
 from vmrt.plugin import plugin
-
 from vmrt_plugins.walking import INPUTS, OUTPUTS, WalkingParams, nao_controller, run_walking
 
 

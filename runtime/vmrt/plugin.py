@@ -25,8 +25,9 @@ another suffix. Heavy imports (mujoco, placo) belong inside ``run``: specs are i
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from pydantic import BaseModel, ConfigDict
 

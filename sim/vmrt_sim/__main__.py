@@ -15,7 +15,7 @@ import inspect
 import json
 import typing
 from pathlib import Path
-from typing import Literal, Optional
+from typing import Literal
 
 import typer
 
@@ -120,7 +120,7 @@ def _sim_options() -> list[inspect.Parameter]:
         flag = "--" + name.replace("_", "-")
         ann = f.annotation
         if name == "start":
-            ann, default = Optional[str], None
+            ann, default = str | None, None
             help_ = "start pose 'x,y,yaw' (default: the world's)"
         else:
             if typing.get_origin(ann) is Literal:
@@ -135,7 +135,7 @@ def _sim_options() -> list[inspect.Parameter]:
 
 def run(namespace: str = "nao", listen: list[str] = typer.Option([], help="endpoint(s) to listen on"),
         connect: list[str] = typer.Option([], help="endpoint(s) to connect to"),
-        session_duration: Optional[float] = typer.Option(None, "--for", help="wall seconds before stopping"),
+        session_duration: float | None = typer.Option(None, "--for", help="wall seconds before stopping"),
         **options) -> None:
     """Run the simulator node alone, through the launcher of `vmrt up` (on local Zenoh peers
     unless --listen/--connect); every SimParams field is an option."""

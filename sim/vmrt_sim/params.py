@@ -16,7 +16,8 @@ class SimParams(BaseModel):
     camera_hz: float = Field(10.0, ge=0.0, le=120.0, description="top camera rate in simulated Hz; 0 = no images")
     width: int = Field(640, ge=16, le=4096)
     height: int = Field(480, ge=16, le=4096)
-    realtime_factor: float = Field(1.0, ge=0.0, le=1000.0, description="simulated s per wall s; 0 = as fast as possible")
+    realtime_factor: float = Field(1.0, ge=0.0, le=1000.0,
+                                   description="simulated s per wall s; 0 = as fast as possible")
     start: tuple[float, float, float] | None = Field(None, description="start pose (x, y, yaw); default: the world's")
     sway: bool = Field(True, description="kinematic mode: gait-like sway of torso and head")
     fall_height: float = Field(0.2, gt=0.0, le=1.0, description="m, torso height below which the robot has fallen")
@@ -24,7 +25,8 @@ class SimParams(BaseModel):
     reset_on_fall: bool = Field(False, description="put the robot back at its start pose after a fall")
     control_period: float = Field(0.01, ge=0.002, le=0.1, description="simulated s per loop tick")
     state_hz: float = Field(100.0, gt=0.0, le=1000.0, description="rate of joint states and ground-truth poses")
-    cmd_timeout: float = Field(0.5, gt=0.0, le=60.0, description="kinematic mode: stop if no velocity command for this long")
+    cmd_timeout: float = Field(0.5, gt=0.0, le=60.0,
+                               description="kinematic mode: stop if no velocity command for this long")
     duration: float = Field(0.0, ge=0.0, le=1e7, description="simulated s to run, 0 = until stopped")
     viewer: bool = Field(False, description="open MuJoCo's viewer (needs a display)")
     lockstep: bool = Field(False, description="dynamic mode: once joint targets flow, wait each tick for "

@@ -18,9 +18,10 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import cv2
 import numpy as np
@@ -94,7 +95,8 @@ class TeachRun:
                 Tt = None if r.get("T_world_torso") is None else np.asarray(r["T_world_torso"], float).reshape(4, 4)
                 stamp, branch = float(r["stamp"]), str(r.get("branch", "main"))
             except (KeyError, TypeError, ValueError) as e:
-                raise VmrtError(f"{p}: frame {r.get('index', '?') if isinstance(r, dict) else '?'}: bad entry ({e})") from None
+                where = r.get("index", "?") if isinstance(r, dict) else "?"
+                raise VmrtError(f"{p}: frame {where}: bad entry ({e})") from None
             bgr = cv2.imread(str(img_path), cv2.IMREAD_COLOR)
             if bgr is None:
                 raise VmrtError(f"{img_path}: missing or unreadable image")

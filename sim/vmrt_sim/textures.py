@@ -75,7 +75,8 @@ def speckle(img: np.ndarray, rng: Rng, density: float = 1.0) -> None:
         elif k == 1:
             cv2.circle(img, (x, y), max(2, s // 2), c, -1)
         elif k == 2:
-            pts = np.array([[x, y], [x + s, y + int(rng.integers(-s, s + 1))], [x + int(rng.integers(-s, s + 1)), y + s]],
+            pts = np.array([[x, y], [x + s, y + int(rng.integers(-s, s + 1))],
+                            [x + int(rng.integers(-s, s + 1)), y + s]],
                            np.int32)
             cv2.fillPoly(img, [pts], c)
         else:

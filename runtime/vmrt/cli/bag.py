@@ -6,7 +6,6 @@ import signal
 import threading
 import time
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 from rich.table import Table
@@ -24,10 +23,10 @@ def _stop_on_signals(stop: threading.Event) -> dict:
 
 
 def record(
-    keys: Optional[List[str]] = typer.Argument(None, help="Key patterns to record (default **)."),
+    keys: list[str] | None = typer.Argument(None, help="Key patterns to record (default **)."),
     output: Path = typer.Option(..., "--output", "-o", help="MCAP file to write ({namespace}, {time} expand)."),
-    exclude: Optional[List[str]] = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
-    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    exclude: list[str] | None = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
+    duration: float | None = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
     compression: str = typer.Option(_REC["compression"].default, "--compression", help="zstd | lz4 | none"),
     chunk_size: int = typer.Option(_REC["chunk_size"].default, "--chunk-size",
                                    help=_REC["chunk_size"].description),
@@ -36,7 +35,7 @@ def record(
     max_backlog_mb: float = typer.Option(_REC["max_backlog_mb"].default, "--max-backlog-mb",
                                          help=_REC["max_backlog_mb"].description),
     namespace: str = NamespaceOpt,
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
 ) -> None:
     """Record key expressions of a running session to an MCAP file, until Ctrl-C."""
     import functools
@@ -83,20 +82,20 @@ def replay(
     rate: float = typer.Option(1.0, "--rate", "-r", help="Time scale (2 = twice as fast)."),
     loop: bool = typer.Option(False, "--loop", help="Start over at the end."),
     start: float = typer.Option(0.0, "--start", help="Seconds into the recording to start at."),
-    topics: Optional[List[str]] = typer.Option(None, "--topics", "-k", help="Recorded key patterns to publish."),
-    exclude: Optional[List[str]] = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
-    check: Optional[Path] = typer.Option(None, "--check", help="Re-run CONFIG's plugins on the recording and "
+    topics: list[str] | None = typer.Option(None, "--topics", "-k", help="Recorded key patterns to publish."),
+    exclude: list[str] | None = typer.Option(None, "--exclude", "-x", help="Key patterns left out."),
+    check: Path | None = typer.Option(None, "--check", help="Re-run CONFIG's plugins on the recording and "
                                                                "compare their outputs with the recorded ones."),
-    drop: Optional[List[str]] = typer.Option(None, "--drop", help="With --check: also leave out these nodes."),
+    drop: list[str] | None = typer.Option(None, "--drop", help="With --check: also leave out these nodes."),
     atol: float = typer.Option(1e-6, "--atol", help="With --check: absolute tolerance of numbers."),
     rtol: float = typer.Option(1e-6, "--rtol", help="With --check: relative tolerance of numbers."),
     max_shift: int = typer.Option(5, "--max-shift", help="With --check: how many messages the two runs' "
                                                          "streams may start apart."),
-    ignore: Optional[List[str]] = typer.Option(None, "--ignore", help="With --check: fields not compared "
+    ignore: list[str] | None = typer.Option(None, "--ignore", help="With --check: fields not compared "
                                                                        "(default stamp, seq)."),
-    namespace: Optional[str] = typer.Option(None, "--namespace", "-N", help="Publish under this namespace "
+    namespace: str | None = typer.Option(None, "--namespace", "-N", help="Publish under this namespace "
                                                                             "(default: the recorded one)."),
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
 ) -> None:
     """Publish a recording back on its key expressions with its original timing."""
     from vmrt.recording.reader import Recording
@@ -122,8 +121,8 @@ def replay(
     stop = threading.Event()
     old = _stop_on_signals(stop)
     try:
-        rp = Replayer(publisher.put, rec, namespace=ns, rate=rate, loop=loop, start_s=start, topics=topics, exclude=exclude,
-                      stop=stop)
+        rp = Replayer(publisher.put, rec, namespace=ns, rate=rate, loop=loop, start_s=start, topics=topics,
+                      exclude=exclude, stop=stop)
         out.print(f"[vmrt] replaying {file} ({len(rp.keys)} keys) at rate {rate:g} under vmrt/{ns}", markup=False)
         time.sleep(0.3)  # let subscribers' interest reach us
         st = rp.run()
@@ -167,9 +166,10 @@ def info_command(file: Path = typer.Argument(..., help="The MCAP recording."),
 
 
 @bag_app.command("recover")
-def recover_command(file: Path = typer.Argument(..., help="A recording that was not finalized."),
-                    output: Optional[Path] = typer.Option(None, "--output", "-o",
-                                                          help="Where to write (default FILE.recovered.mcap).")) -> None:
+def recover_command(
+    file: Path = typer.Argument(..., help="A recording that was not finalized."),
+    output: Path | None = typer.Option(None, "--output", "-o", help="Where to write (default FILE.recovered.mcap)."),
+) -> None:
     """Salvage every complete chunk of a recording whose recorder was killed."""
     from vmrt.recording.recover import recover
 
@@ -177,4 +177,5 @@ def recover_command(file: Path = typer.Argument(..., help="A recording that was 
     r = recover(file, dst)
     lost = r.size - r.stopped_at
     out.print(f"[vmrt] {dst}: {r.messages} messages from {r.chunks} chunks"
-              + ("" if r.complete else f"; stopped at byte {r.stopped_at} of {r.size} ({lost} bytes lost: {r.reason})"), markup=False)
+              + ("" if r.complete else f"; stopped at byte {r.stopped_at} of {r.size} ({lost} bytes lost: {r.reason})"),
+              markup=False)

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import queue
 import time
-from typing import List, Optional
 
 import typer
 
@@ -14,13 +13,14 @@ from vmrt.errors import VmrtError
 
 def goto(
     target: str = typer.Argument(..., help="Key-image id, named place (<branch>:start|end) or <branch>:<index>."),
-    timeout: Optional[float] = typer.Option(None, "--timeout", "-t", help="Give up after this many wall seconds."),
+    timeout: float | None = typer.Option(None, "--timeout", "-t", help="Give up after this many wall seconds."),
     namespace: str = NamespaceOpt,
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
 ) -> None:
     """Send a goal to the session's mission and print its progress until the outcome
     (exit 0 arrived, 1 failed)."""
-    from vmrt import bus, messages as m
+    from vmrt import bus
+    from vmrt import messages as m
     from vmrt.node import call_service
 
     session = tool_session(namespace, connect)

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Any, List, Optional
+from typing import Any
 
 import typer
 from rich.table import Table
@@ -16,12 +16,13 @@ from vmrt.errors import VmrtError
 
 def up(
     config: Path = typer.Argument(..., help="Session config (YAML)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", "-s", help="Override a config key: NODE.KEY=VALUE or KEY=VALUE."),
-    host: Optional[str] = typer.Option(None, "--host", help="Launch only the nodes assigned to this host."),
-    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
-    record: Optional[Path] = typer.Option(None, "--record", "-r", help="Record the session to this MCAP file."),
+    set_: list[str] | None = typer.Option(None, "--set", "-s",
+                                          help="Override a config key: NODE.KEY=VALUE or KEY=VALUE."),
+    host: str | None = typer.Option(None, "--host", help="Launch only the nodes assigned to this host."),
+    duration: float | None = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    record: Path | None = typer.Option(None, "--record", "-r", help="Record the session to this MCAP file."),
     view: bool = typer.Option(False, "--view", help="Serve a live view (Foxglove WebSocket)."),
-    table: Optional[bool] = typer.Option(None, "--table/--no-table", help="Live status table (default: on a terminal)."),
+    table: bool | None = typer.Option(None, "--table/--no-table", help="Live status table (default: on a terminal)."),
     log_level: str = typer.Option("INFO", "--log-level", help="Log level of the nodes."),
 ) -> None:
     """Launch a session: one process per node, supervised, until Ctrl-C."""
@@ -39,7 +40,8 @@ def up(
         ensure_memory(cfg.memory, console=out)  # taught first if the config says how and it is missing
     if host is not None and not any(n.host == host for n in cfg.enabled_nodes()):
         hosts = sorted({n.host for n in cfg.enabled_nodes() if n.host})
-        raise VmrtError(f"{config}: --host {host}: no node is assigned to that host (hosts: {', '.join(hosts) or 'none'})")
+        raise VmrtError(f"{config}: --host {host}: no node is assigned to that host "
+                        f"(hosts: {', '.join(hosts) or 'none'})")
     launcher = Launcher(cfg, reg, host=host, live_table=table, log_level=log_level.upper())
     code = launcher.run(duration)
     raise typer.Exit(code)
@@ -48,7 +50,7 @@ def up(
 
 def check(
     config: Path = typer.Argument(..., help="Session config (YAML)."),
-    set_: Optional[List[str]] = typer.Option(None, "--set", "-s", help="Override a config key."),
+    set_: list[str] | None = typer.Option(None, "--set", "-s", help="Override a config key."),
     show: bool = typer.Option(False, "--show", help="Print the merged config."),
 ) -> None:
     """Validate a config (schema, plugins, params, inputs) without launching anything."""
@@ -96,7 +98,8 @@ def plugins(as_json: bool = typer.Option(False, "--json", help="Machine-readable
         t.add_column(col, overflow="fold")
     for r in rows:
         ports = "\n".join(f"{k}: {v}" for k, v in {**r["outputs"], **r["services"]}.items())
-        t.add_row(Text.assemble((r["name"], "bold"), "\n", r["doc"]), "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
+        t.add_row(Text.assemble((r["name"], "bold"), "\n", r["doc"]),
+                  "\n".join(f"{k}: {v}" for k, v in r["inputs"].items()),
                   ports, "\n".join(f"{k}: {v['type']} = {v['default']}" for k, v in r["params"].items()))
     out.print(t)
     sp = Table(title="swap points (registries a plugin package can extend)")

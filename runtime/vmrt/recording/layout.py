@@ -40,6 +40,7 @@ def navigation_layout() -> str:
                 view_topic("ground_truth/camera_pose"): poses},
         follow_tf="camera_top", fixed_frame="world"))
     v = view_topic("cmd/com_velocity")
+    velocity = [(f"{v}.vx", "vx m/s"), (f"{v}.vy", "vy m/s"), (f"{v}.wz", "wz rad/s")]
     s = view_topic("servo/state")
     left = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=3, content=image("camera/top/image", "camera, tracked points",
@@ -48,8 +49,7 @@ def navigation_layout() -> str:
     ])
     right = fl.SplitContainer(direction="column", items=[
         fl.SplitItem(proportion=4, content=world),
-        fl.SplitItem(proportion=2, content=plot("CoM velocity reference (eq. 4)",
-                                                [(f"{v}.vx", "vx m/s"), (f"{v}.vy", "vy m/s"), (f"{v}.wz", "wz rad/s")])),
+        fl.SplitItem(proportion=2, content=plot("CoM velocity reference (eq. 4)", velocity)),
         fl.SplitItem(proportion=2, content=plot("servoing: eq. (8) and h(t)",
                                                 [(f"{s}.epsilon_px", "epsilon px"), (f"{s}.h", "h(t)"),
                                                  (f"{s}.path_index", "key image index")])),

@@ -262,7 +262,8 @@ def _mjcf(spec: WorldSpec, geo: Geometry, tex_names: list[str]) -> str:
             w(f'    <material name="{stem}" texture="{stem}" texuniform="false"/>')
     w("  </asset>")
     w("  <worldbody>")
-    w('    <light name="sun" directional="true" pos="0 0 3" dir="0.3 0.2 -1" diffuse="0.35 0.35 0.35" castshadow="false"/>')
+    w('    <light name="sun" directional="true" pos="0 0 3" dir="0.3 0.2 -1" diffuse="0.35 0.35 0.35"'
+      ' castshadow="false"/>')
     w(f'    <geom name="floor" type="plane" size="{W / 2 + 1} {H / 2 + 1} 0.05" pos="{W / 2} {H / 2} 0" '
       'material="floor" contype="1" conaffinity="1"/>')
     w(f'    <geom name="ceiling" type="box" size="{W / 2 + 0.3} {H / 2 + 0.3} 0.02" '
