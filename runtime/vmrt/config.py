@@ -287,6 +287,8 @@ def _read_yaml(path: Path) -> dict[str, Any]:
         raise ConfigError(f"{path}: not a text config (it holds NUL bytes)")
     try:
         data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except RecursionError:
+        raise ConfigError(f"{path}: nested too deeply to be a config") from None
     except yaml.YAMLError as e:
         mark = getattr(e, "problem_mark", None)
         where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
@@ -559,6 +561,8 @@ def validate(cfg: Config, registry) -> list[str]:
             spec.params_model().model_validate(n.params)
         except ValidationError as e:
             problems.extend(_pydantic_lines(src, n.params, e, prefix=f"nodes.{n.name}.params."))
+        except Exception as e:  # a plugin's own validator that does not raise ValueError: still one line
+            problems.append(f"{src}: nodes.{n.name}.params: invalid ({type(e).__name__}: {e})".splitlines()[0])
         for b in sorted(set(n.remap) - set(spec.ports())):
             problems.append(f"{src}: nodes.{n.name}.remap.{b}: {spec.name} has no port {b!r} "
                             f"(ports: {', '.join(spec.ports()) or 'none'})")

@@ -69,6 +69,6 @@ class SimParams(BaseModel):
     @field_validator("start", mode="before")
     @classmethod
     def _start(cls, v):
-        if v is not None and len(v) != 3:
+        if v is not None and (not isinstance(v, (list, tuple)) or len(v) != 3):
             raise ValueError("start must be [x, y, yaw]")
         return v
