@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -209,3 +210,62 @@ def test_compare_aligns_streams_that_start_apart():
     assert (d.shift, d.differing, d.unpaired_actual, d.ok) == (2, 0, 3, True)
     (far,) = compare_streams({"k": ev[10:25]}, {"k": ev[:26]}, max_shift=5)
     assert not far.ok
+
+
+def _chunk_offsets(path: Path) -> list[int]:
+    """Byte offsets of the chunk records of an MCAP file."""
+    data = path.read_bytes()
+    pos, out = 8, []
+    while pos + 9 <= len(data):
+        op, n = data[pos], int.from_bytes(data[pos + 1:pos + 9], "little")
+        if op == 0x06:
+            out.append(pos)
+        if op == 0x0F:
+            break
+        pos += 9 + n
+    return out
+
+
+def test_a_corrupt_chunk_is_reported_and_skipped_and_nothing_after_it_is_lost(tmp_path, caplog):
+    """One byte flipped inside the 3rd of ~10 chunks: reading reports that chunk and yields
+    every message of the others, in order; recovery keeps every intact chunk after it too."""
+    rng = np.random.default_rng(3)
+    msgs = [("camera/top/image", _image(i, rng, 120, 160)) for i in range(40)]
+    path = tmp_path / "s.mcap"
+    _write(path, msgs, chunk_size=200_000, compression="lz4").close()
+    chunks = _chunk_offsets(path)
+    assert len(chunks) >= 8
+    data = bytearray(path.read_bytes())
+    data[chunks[2] + 200] ^= 0xFF
+    bad = tmp_path / "bad.mcap"
+    bad.write_bytes(bytes(data))
+    rec = Recording(bad)
+    with caplog.at_level("WARNING", logger="vmrt.recording"):
+        seqs = [r.message().seq for r in rec.messages()]
+    assert len(rec.corrupt_chunks) == 1 and rec.corrupt_chunks[0][0] == chunks[2]
+    assert any("corrupt chunk at byte" in r.getMessage() for r in caplog.records)
+    lost = set(range(40)) - set(seqs)
+    assert 1 <= len(lost) <= 6 and seqs == sorted(seqs) and max(seqs) == 39  # the ones after are there
+    assert rec.info()["corrupt_chunks"][0]["offset"] == chunks[2]
+    out_dir = tmp_path / "out"
+    out_dir.mkdir()
+    report = recover(bad, out_dir)  # a folder: the file goes into it
+    assert Path(report.output) == out_dir / "bad.recovered.mcap" and report.corrupt == 1
+    fixed = Recording(report.output)
+    assert fixed.finalized and [r.message().seq for r in fixed.messages()] == seqs
+
+
+def test_recover_leaves_nothing_for_a_non_mcap_input_and_bad_statistics_are_ignored(tmp_path):
+    junk = tmp_path / "junk.mcap"
+    junk.write_bytes(b"\x00" * 1000)
+    with pytest.raises(VmrtError, match="not an MCAP file"):
+        recover(junk, tmp_path / "out.mcap")
+    assert not (tmp_path / "out.mcap").exists() and not list(tmp_path.glob("*.part"))
+    path = tmp_path / "s.mcap"
+    rec = _write(path, [("example/ticks", m.Event(kind="t", seq=i)) for i in range(5)])
+    rec.close()
+    r = Recording(path)
+    r.metadata["vmrt.recorder"] = {"stats": "{not json"}
+    assert r.recorder_stats() is None
+    r.metadata["vmrt.recorder"] = {"stats": '{"keys": {"vmrt/nao/example/ticks": 7}, "dropped_backlog": []}'}
+    assert r.info()["channels"]  # odd shapes: no traceback

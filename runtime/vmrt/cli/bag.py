@@ -153,6 +153,9 @@ def info_command(file: Path = typer.Argument(..., help="The MCAP recording."),
     out.print(f"{file}: {'finalized' if rec.finalized else 'NOT finalized (run `vmrt bag recover`)'}, "
               f"namespace {info['namespace'] or '?'}, {info['messages']} messages, duration {dur:.3f} s, "
               f"{info['size_bytes'] / 1e6:.1f} MB")
+    for c in info["corrupt_chunks"]:
+        out.print(f"  corrupt chunk at byte {c['offset']}: skipped when read ({c['why']})", style="yellow",
+                  markup=False)
     t = Table(title="channels")
     numbers = ("count", "Hz", "missing (seq)", "dropped (backlog)")
     for c in ("topic", "vmrt type", "schema", "encoding") + numbers:
@@ -176,6 +179,7 @@ def recover_command(
     dst = output or file.with_suffix(".recovered.mcap")
     r = recover(file, dst)
     lost = r.size - r.stopped_at
-    out.print(f"[vmrt] {dst}: {r.messages} messages from {r.chunks} chunks"
+    out.print(f"[vmrt] {r.output}: {r.messages} messages from {r.chunks} chunks"
+              + (f", {r.corrupt} corrupt chunks skipped" if r.corrupt else "")
               + ("" if r.complete else f"; stopped at byte {r.stopped_at} of {r.size} ({lost} bytes lost: {r.reason})"),
               markup=False)

@@ -7,13 +7,18 @@ for r in rec.messages(topics=["camera/top/image"]):
     r.suffix, r.log_time, r.header, r.payload   # bytes exactly as published
     r.message()                                   # the decoded vmrt message
 ```
-Files that were not finalized (a recorder killed with SIGKILL) are read linearly up to
-the last complete chunk; :func:`vmrt.recording.recover.recover` writes a clean copy.
+Messages are read in file order (the recorder's, which is log-time order) through
+:func:`vmrt.recording.scan.scan`: a file that was not finalized (a recorder killed with
+SIGKILL) is read up to its last complete chunk, and a corrupt chunk (its CRC or its
+compressed bytes) is reported (logged once, :attr:`Recording.corrupt_chunks`, `vmrt bag
+info`) and skipped, never replayed with altered messages; :func:`vmrt.recording.recover.recover`
+writes a clean copy.
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import os
 from collections.abc import Iterable, Iterator
 from dataclasses import dataclass
@@ -24,7 +29,10 @@ from vmrt.config import _key_matches
 from vmrt.errors import DecodeError, VmrtError
 from vmrt.messages import Message, type_for
 from vmrt.recording import transcode as tc
+from vmrt.recording.scan import ScanReport, scan
 from vmrt.recording.writer import META_SESSION, META_STATS
+
+log = logging.getLogger("vmrt.recording")
 
 
 @dataclass
@@ -75,7 +83,7 @@ class Recording:
         self.path = Path(path)
         if not self.path.is_file():
             raise VmrtError(f"{self.path}: no such recording")
-        self._reader_cls = make_reader
+        self.corrupt_chunks: list[tuple[int, str]] = []  # (offset, why) met by the last read
         try:
             with open(self.path, "rb") as f:
                 reader = make_reader(f)
@@ -130,8 +138,13 @@ class Recording:
         return self.metadata.get(META_SESSION, {}).get("namespace", "") or _ns_of(self.channels.values())
 
     def recorder_stats(self) -> dict | None:
+        """The recorder's statistics record (counts, gaps, drops per key), None if absent or unreadable."""
         raw = self.metadata.get(META_STATS, {}).get("stats")
-        return json.loads(raw) if raw else None
+        try:
+            stats = json.loads(raw) if raw else None
+        except (ValueError, TypeError):
+            return None
+        return stats if isinstance(stats, dict) else None
 
     def view_channels(self) -> list[ChannelInfo]:
         return [c for c in self.channels.values() if c.role != "exact"]
@@ -156,18 +169,30 @@ class Recording:
 
     # -- messages -----------------------------------------------------------------------
     def _iter_raw(self, topics: list[str] | None, start_ns: int | None = None):
-        from mcap.reader import NonSeekingReader, make_reader
+        """(schema, channel, message) of the wanted topics in file order, corrupt chunks skipped."""
+        from mcap.records import Channel, Message, Schema
 
-        with open(self.path, "rb") as f:
-            reader = make_reader(f) if self.finalized else NonSeekingReader(f)
-            try:  # an unfinalized file is read in file order (the recorder's order)
-                yield from reader.iter_messages(topics=topics, starting_at=start_ns, log_time_order=self.finalized)
-            except GeneratorExit:
-                raise
-            except Exception as e:
-                if self.finalized:
-                    raise VmrtError(f"{self.path}: corrupt recording ({type(e).__name__}: {e})") from None
-                return  # an unfinalized file ends with an incomplete record
+        wanted = None if topics is None else set(topics)
+        schemas: dict[int, Schema] = {}
+        channels: dict[int, Channel] = {}
+        report = ScanReport()
+
+        def corrupt(offset: int, why: str) -> None:
+            log.warning("%s: corrupt chunk at byte %d skipped (%s)", self.path, offset, why)
+
+        for r in scan(self.path, report, on_corrupt=corrupt):
+            if isinstance(r, Message):
+                ch = channels.get(r.channel_id)
+                if ch is None or (wanted is not None and ch.topic not in wanted):
+                    continue
+                if start_ns is not None and r.log_time < start_ns:
+                    continue
+                yield schemas.get(ch.schema_id), ch, r
+            elif isinstance(r, Channel):
+                channels[r.id] = r
+            elif isinstance(r, Schema):
+                schemas[r.id] = r
+        self.corrupt_chunks = report.corrupt
 
     def messages(self, topics: Iterable[str] | None = None, *, start_ns: int | None = None,
                  exclude: Iterable[str] | None = None) -> Iterator[RecordedMessage]:
@@ -224,21 +249,33 @@ class Recording:
             except DecodeError as e:
                 raise VmrtError(f"{self.path}: {e}") from None
 
+    def verify(self) -> list[tuple[int, str]]:
+        """Read every record (CRCs, decompression): the corrupt chunks, (offset, why)."""
+        for _ in self._iter_raw(None):
+            pass
+        return self.corrupt_chunks
+
     def info(self) -> dict:
         """What ``vmrt bag info`` shows, as a dict: file, namespace, duration, and per channel its
-        type, schema, count, rate, messages missing by seq and dropped by the recorder."""
+        type, schema, count, rate, messages missing by seq and dropped by the recorder; the
+        corrupt chunks (the file is read through)."""
+        self.verify()
         t0, t1 = self.time_range()
         dur = max(0.0, (t1 - t0) / 1e9)
         rstats = self.recorder_stats() or {}
         stats, dropped = rstats.get("keys", {}), rstats.get("dropped_backlog", {})
+        stats = stats if isinstance(stats, dict) else {}
+        dropped = dropped if isinstance(dropped, dict) else {}
         chans = []
         for c in sorted(self.channels.values(), key=lambda c: c.topic):
-            missing = stats.get(c.key, {}).get("gaps") if c.role == "view" else None
+            ks = stats.get(c.key)
+            missing = ks.get("gaps") if c.role == "view" and isinstance(ks, dict) else None
             chans.append({"topic": c.topic, "role": c.role, "key": c.key, "type": c.type, "schema": c.schema,
                           "schema_encoding": c.schema_encoding, "message_encoding": c.message_encoding,
                           "count": c.count, "hz": (c.count - 1) / dur if dur > 0 and c.count > 1 else 0.0,
                           "missing": missing, "dropped": dropped.get(c.key, 0) if c.role == "view" else None})
         return {"path": str(self.path), "finalized": self.finalized, "namespace": self.namespace,
+                "corrupt_chunks": [{"offset": o, "why": w} for o, w in self.corrupt_chunks],
                 "messages": sum(c.count for c in self.channels.values() if c.role == "exact"),
                 "duration_s": dur, "start_ns": t0, "end_ns": t1, "size_bytes": self.path.stat().st_size,
                 "channels": chans}

@@ -1,8 +1,9 @@
 """Salvage a recording that was never finalized (recorder killed, disk full, power cut).
 
-The file is read record by record from the start; every complete (CRC-checked) chunk is
-kept, and reading stops at the first incomplete or corrupt record, normally the chunk the
-recorder was filling when it died. The kept schemas, channels, messages and metadata are
+The file is read record by record from the start (:func:`vmrt.recording.scan.scan`):
+every intact (CRC-checked, decompressed) chunk is kept, a corrupt one is skipped and
+counted and the reading goes on after it; it stops at an incomplete record, normally the
+chunk the recorder was filling when it died. The kept schemas, channels, messages and metadata are
 written to a new, finalized file (summary, indexes, statistics), which every MCAP tool
 opens. The mcap CLI's ``mcap recover`` does the same job.
 """
@@ -26,6 +27,7 @@ class RecoverReport:
     stopped_at: int  # byte offset where reading stopped
     size: int  # bytes in the source
     reason: str  # "footer" when the source was complete, else why reading stopped
+    corrupt: int = 0  # corrupt chunks skipped (the intact ones after them are kept)
 
     @property
     def complete(self) -> bool:
@@ -34,60 +36,62 @@ class RecoverReport:
 
 def recover(src: str | os.PathLike, dst: str | os.PathLike, *, compression: str = "zstd",
             chunk_size: int = 4 * 1024 * 1024) -> RecoverReport:
-    """Copy every complete chunk of ``src`` into a new, finalized MCAP file ``dst``."""
-    from mcap.records import Channel, Chunk, Footer, Message, Metadata, Schema
-    from mcap.stream_reader import StreamReader
+    """Copy every intact chunk of ``src`` into a new, finalized MCAP file ``dst`` (a folder:
+    ``<src stem>.recovered.mcap`` in it). Corrupt chunks are skipped and counted, the ones
+    after them kept; a truncated tail is where it stops."""
+    from mcap.records import Channel, Footer, Message, Metadata, Schema
     from mcap.writer import Writer
 
+    from vmrt.recording.scan import MAGIC, ScanReport, scan
     from vmrt.recording.writer import PROFILE, _compression
 
     src, dst = Path(src), Path(dst)
     if not src.is_file():
         raise VmrtError(f"{src}: no such recording")
+    if dst.is_dir():
+        dst = dst / f"{src.stem}.recovered.mcap"
     if src.resolve() == dst.resolve():
         raise VmrtError(f"{src}: recover writes a new file; give another output path")
+    with open(src, "rb") as f:
+        if f.read(len(MAGIC)) != MAGIC:  # checked before anything is written
+            raise VmrtError(f"{src}: not an MCAP file (no MCAP magic at its start)")
     size = src.stat().st_size
     schema_ids: dict[int, int] = {}
     channel_ids: dict[int, int] = {}
-    n_msgs = n_chunks = 0
-    reason = "end of file"
-    with open(src, "rb") as f, open(dst, "wb") as out:
-        w = Writer(out, chunk_size=chunk_size, compression=_compression(compression))
-        started = False
-        reader = StreamReader(f, emit_chunks=True, validate_crcs=True)
-        from mcap.stream_reader import breakup_chunk
-
-        pos = 0
-        try:
-            for rec in reader.records:
-                if not started:
-                    w.start(profile=PROFILE, library="vmrt recover")
-                    started = True
-                items = [rec]
-                if isinstance(rec, Chunk):
-                    items = breakup_chunk(rec, validate_crc=True)  # raises on a corrupt chunk
-                    n_chunks += 1
-                for r in items:
-                    if isinstance(r, Schema):
-                        if r.id not in schema_ids:
-                            schema_ids[r.id] = w.register_schema(r.name, r.encoding, r.data)
-                    elif isinstance(r, Channel):
-                        if r.id not in channel_ids:
-                            channel_ids[r.id] = w.register_channel(
-                                r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0), dict(r.metadata))
-                    elif isinstance(r, Message):
-                        cid = channel_ids.get(r.channel_id)
-                        if cid is not None:
-                            w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
-                            n_msgs += 1
-                    elif isinstance(r, Metadata):
-                        w.add_metadata(r.name, dict(r.metadata))
-                    elif isinstance(r, Footer):
-                        reason = "footer"
-                pos = f.tell()
-        except Exception as e:  # the incomplete tail
-            reason = f"{type(e).__name__} {e}".strip() or "truncated"
-        if not started:
-            raise VmrtError(f"{src}: not an MCAP file (no header)")
-        w.finish()
-    return RecoverReport(str(src), str(dst), n_msgs, n_chunks, len(channel_ids), pos, size, reason)
+    n_msgs = 0
+    report = ScanReport()
+    footer = False
+    tmp = dst.with_name(dst.name + ".part")
+    try:
+        with open(tmp, "wb") as out:
+            w = Writer(out, chunk_size=chunk_size, compression=_compression(compression))
+            w.start(profile=PROFILE, library="vmrt recover")
+            for r in scan(src, report):
+                if isinstance(r, Schema):
+                    if r.id not in schema_ids:
+                        schema_ids[r.id] = w.register_schema(r.name, r.encoding, r.data)
+                elif isinstance(r, Channel):
+                    if r.id not in channel_ids:
+                        channel_ids[r.id] = w.register_channel(
+                            r.topic, r.message_encoding, schema_ids.get(r.schema_id, 0), dict(r.metadata))
+                elif isinstance(r, Message):
+                    cid = channel_ids.get(r.channel_id)
+                    if cid is not None:
+                        w.add_message(cid, r.log_time, r.data, r.publish_time, r.sequence)
+                        n_msgs += 1
+                elif isinstance(r, Metadata):
+                    w.add_metadata(r.name, dict(r.metadata))
+                elif isinstance(r, Footer):
+                    footer = True
+            w.finish()
+        tmp.replace(dst)
+    finally:
+        tmp.unlink(missing_ok=True)
+    if report.data_end:
+        reason = "footer"
+    elif report.truncated_at is not None:
+        reason = f"truncated record at byte {report.truncated_at}"
+    else:
+        reason = "end of file" if not footer else "footer"
+    return RecoverReport(str(src), str(dst), n_msgs, report.chunks_ok, len(channel_ids), report.end, size, reason,
+                         corrupt=len(report.corrupt))
