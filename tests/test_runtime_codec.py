@@ -23,7 +23,7 @@ def _samples():
         m.VelocityCommand(vx=0.1, vy=-0.05, wz=0.3, stamp=3.0, seq=7),
         m.Twist(linear=[0.1, 0, 0], angular=[0, 0.2, 0]),
         m.Event(kind="fall", text="torso below 0.2 m", data={"height": 0.15, "nested": [1, 2, {"x": None}]}),
-        m.Features(points=rng.random((30, 2)).astype(np.float32), ids=np.arange(30)),
+        m.Features(points=rng.random((30, 2)).astype(np.float32), ids=np.arange(30), tracked=np.ones(30, bool)),
         m.LocalizeRequest(target=4, image=m.Image.from_array(img, K)),
         m.LocalizeReply(ok=True, key_image=3, rule="same_branch", candidates=[{"id": 3, "matches": 120}]),
         m.Path(nodes=[1, 2, 3], cost=1.5),
@@ -120,8 +120,11 @@ def test_header_then_payload_is_decode():
     partial = codec.decode_header(header)
     assert partial.data == b"" and partial.width == 64 and partial.stamp == 2.0  # no blob yet
 
-    class ZBytesLike:  # a Zenoh payload: copied out only on to_bytes()
+    class ZBytesLike:  # a Zenoh payload: copied out only on to_bytes(), its size known before
         calls = 0
+
+        def __len__(self):
+            return len(payload)
 
         def to_bytes(self):
             ZBytesLike.calls += 1

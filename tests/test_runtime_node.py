@@ -117,3 +117,26 @@ def test_an_input_that_does_not_wake_the_loop_is_read_with_latest():
     assert seen == ["tick", "tick", "tick"]  # the joint states woke nothing
     assert [e.data["seq"] for e in node.sent["out"]][1:] == [2, 2]
     assert node.dropped["joint_states"] == 2 and node.received["joint_states"] == 3
+
+
+def test_reject_counts_per_reason_logs_once_and_reaches_the_status(caplog):
+    """What a plugin refuses or corrects for its meaning is visible: counted per reason in
+    the node's status (``rejected``), logged once per reason."""
+
+    @plugin(name="picky", inputs={"cmd": Input("cmd", m.VelocityCommand)})
+    def picky(node, params):
+        for ev in node.events():
+            if not np.isfinite(ev.value.vx):
+                node.reject("cmd: non-finite, refused", f"vx={ev.value.vx}")
+
+    node = MockNode(picky)
+    node.start()
+    with caplog.at_level("WARNING", logger="vmrt.node.picky"):
+        for vx in (float("nan"), 0.1, float("inf"), float("nan")):
+            node.feed("cmd", m.VelocityCommand(vx=vx))
+            node.advance(0.0)
+        node.run_until_idle()
+    assert node.rejected == {"cmd: non-finite, refused": 3}
+    assert node.status().rejected == {"cmd: non-finite, refused": 3}
+    assert [r.getMessage() for r in caplog.records] == [
+        "cmd: non-finite, refused: vx=nan (counted in the node status, logged once)"]

@@ -14,6 +14,12 @@ of those), ``bytes``, ``numpy.ndarray`` and nested messages. One field of a mess
 be declared its *blob* (``Image.data``): the codec ships it as the raw Zenoh payload, not
 copied into the header, so an image crosses the bus with no more copies than raw bytes.
 
+The annotations are the schema the codec checks every received message against (a message
+off the bus is untrusted input): what an annotation cannot say is declared with the field,
+as a :class:`Constraint` in its metadata (bounds of a number, the length of a list, an
+array's dtype kinds and shape), and rules across fields in :meth:`Message.violation` (and
+:meth:`Message.blob_violation` for the blob, which arrives apart from the header).
+
 Frames follow one convention (see docs/conventions.md): ``world`` is z up; the robot
 body frame is x forward, y left, z up; camera optical frames are z forward, x right,
 y down. Quaternions are ``[x, y, z, w]`` (Foxglove's order).
@@ -34,6 +40,43 @@ from vmrt.errors import VmrtError
 
 #: type name -> message class
 REGISTRY: dict[str, type[Message]] = {}
+
+#: |stamp| at most this (s): a finite time that MCAP's u64 nanoseconds can hold (about
+#: 1.8e10 s) with room; wall-clock stamps are ~1.8e9 s, simulated ones smaller
+STAMP_LIMIT = 1e10
+SEQ_LIMIT = (1 << 63) - 1
+META = "vmrt"  # the key of a field's Constraint in its dataclass metadata
+
+
+@dataclass(frozen=True)
+class Constraint:
+    """What a field's annotation cannot say, checked by the codec when a message is decoded.
+
+    ``lo``/``hi``: inclusive bounds of a number (a bounded float is then finite); ``size``:
+    the exact length of a list; ``kinds``: the numpy dtype kinds an array may have (``"f"``,
+    ``"iu"``, ``"uf"``); ``shape``: an array's shape, None for a free dimension (so its
+    number of dimensions); ``dtype``: what a list of numbers sent for an array becomes.
+    """
+
+    lo: float | None = None
+    hi: float | None = None
+    size: int | None = None
+    kinds: str | None = None
+    shape: tuple[int | None, ...] | None = None
+    dtype: Any = None
+
+
+def constraint(f: dataclasses.Field) -> Constraint | None:
+    """The Constraint declared with a dataclass field, if any."""
+    return f.metadata.get(META)
+
+
+def _bounded(default: float, lo: float | None, hi: float | None):
+    return field(default=default, metadata={META: Constraint(lo=lo, hi=hi)})
+
+
+def _sized(n: int, value: float = 0.0):
+    return field(default_factory=lambda: [value] * n, metadata={META: Constraint(size=n)})
 
 
 def message(name: str, *, blob: str | None = None, version: int = 1):
@@ -63,8 +106,20 @@ class Message:
     TYPE: ClassVar[str] = "vmrt.Message"
     VERSION: ClassVar[int] = 1
     BLOB: ClassVar[str | None] = None
-    stamp: float = 0.0
-    seq: int = 0
+    stamp: float = _bounded(0.0, -STAMP_LIMIT, STAMP_LIMIT)
+    seq: int = _bounded(0, 0, SEQ_LIMIT)
+
+    def violation(self) -> str | None:
+        """The rule across fields this message breaks (``"2 names but 3 positions"``), or None.
+
+        The codec calls it on every decoded message whose fields have their declared types
+        (an override may rely on that): a message that breaks a rule is a DecodeError.
+        Types that have such rules override it; keep it to a few scalar checks."""
+        return None
+
+    def blob_violation(self, size: int) -> str | None:
+        """What is wrong with a blob of ``size`` bytes for this message (its header decoded), or None."""
+        return None
 
     def __eq__(self, other: object) -> bool:
         if type(other) is not type(self):
@@ -109,8 +164,11 @@ def _plain(v: Any) -> Any:
     return v
 
 
-def _arr(dtype=np.float64, n: int = 0):
-    return field(default_factory=lambda: np.zeros(n, dtype=dtype))
+def _arr(dtype=np.float64, shape: tuple[int | None, ...] = (None,), kinds: str = "f"):
+    """An array field: empty by default, of ``kinds`` and ``shape`` (None: any length)."""
+    empty = tuple(0 if d is None else d for d in shape)
+    return field(default_factory=lambda: np.zeros(empty, dtype=dtype),
+                 metadata={META: Constraint(kinds=kinds, shape=shape, dtype=np.dtype(dtype))})
 
 
 # --------------------------------------------------------------------------- time, health
@@ -123,9 +181,14 @@ class Clock(Message):
     realtime_factor: float = 1.0  # simulated seconds per wall second over the last second
 
 
-@message("vmrt.NodeStatus", version=2)  # 2: dropped
+@message("vmrt.NodeStatus", version=3)  # 2: dropped; 3: rejected
 class NodeStatus(Message):
-    """A node's health, once a second on ``@status/<node>``: what it sent and received."""
+    """A node's health, once a second on ``@status/<node>``: what it sent and received.
+
+    ``rejected`` counts the messages the plugin refused, or corrected, for what they mean
+    (``cmd/base_velocity: non-finite``, ``joint_targets: outside the joint limits``): they
+    decoded, but were not acted on as they were (see :meth:`vmrt.node.Node.reject`).
+    """
 
     node: str = ""
     plugin: str = ""
@@ -135,6 +198,7 @@ class NodeStatus(Message):
     received: dict[str, int] = field(default_factory=dict)  # key -> messages received
     decode_errors: dict[str, int] = field(default_factory=dict)  # key -> undecodable payloads
     dropped: dict[str, int] = field(default_factory=dict)  # input key -> dropped for newer (a full queue)
+    rejected: dict[str, int] = field(default_factory=dict)  # "key: why" -> refused or corrected for their meaning
 
 
 @message("vmrt.Event")
@@ -161,11 +225,27 @@ class Image(Message):
     encoding: str = "rgb8"
     step: int = 0
     frame_id: str = "camera_top"
-    K: list[float] = field(default_factory=lambda: [0.0] * 9)
+    K: list[float] = _sized(9)
     D: list[float] = field(default_factory=list)  # distortion (plumb_bob k1 k2 p1 p2 k3), empty = none
     data: bytes = b""
 
     CHANNELS: ClassVar[dict[str, int]] = {"rgb8": 3, "bgr8": 3, "mono8": 1}
+    MAX_SIDE: ClassVar[int] = 1 << 16  # px; a row of 3 x 65536 bytes at most
+
+    def violation(self) -> str | None:
+        c = self.CHANNELS.get(self.encoding)
+        if c is None:
+            return f"unknown encoding {self.encoding!r} (known: {', '.join(self.CHANNELS)})"
+        if not (0 <= self.width <= self.MAX_SIDE and 0 <= self.height <= self.MAX_SIDE
+                and self.width * c <= self.step <= 3 * self.MAX_SIDE):
+            return (f"a {self.width} x {self.height} {self.encoding} image in rows of {self.step} bytes (sides "
+                    f"at most {self.MAX_SIDE} px, rows from {c} x width to {3 * self.MAX_SIDE} bytes)")
+        return None
+
+    def blob_violation(self, size: int) -> str | None:
+        if size != self.step * self.height:
+            return f"{size} bytes of pixels for {self.height} rows of {self.step} bytes"
+        return None
 
     @classmethod
     def from_array(cls, array: np.ndarray, K: np.ndarray | None = None, *, encoding: str | None = None,
@@ -209,8 +289,17 @@ class JointState(Message):
 
     names: list[str] = field(default_factory=list)
     position: np.ndarray = _arr()
-    velocity: np.ndarray = _arr()
+    velocity: np.ndarray = _arr()  # empty when not measured (as in ROS), else one per name
     effort: np.ndarray = _arr()
+
+    def violation(self) -> str | None:
+        n = len(self.names)
+        if len(self.position) != n:
+            return f"{n} names but {len(self.position)} positions"
+        for what, a in (("velocities", self.velocity), ("efforts", self.effort)):
+            if len(a) not in (0, n):
+                return f"{n} names but {len(a)} {what} (one per name, or none)"
+        return None
 
 
 @message("vmrt.JointTargets")
@@ -220,6 +309,11 @@ class JointTargets(Message):
     names: list[str] = field(default_factory=list)
     position: np.ndarray = _arr()
 
+    def violation(self) -> str | None:
+        if len(self.position) != len(self.names):
+            return f"{len(self.names)} names but {len(self.position)} positions"
+        return None
+
 
 @message("vmrt.Pose")
 class Pose(Message):
@@ -227,8 +321,8 @@ class Pose(Message):
 
     frame_id: str = "world"
     child_frame_id: str = ""
-    position: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    orientation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 1.0])
+    position: list[float] = _sized(3)
+    orientation: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0, 1.0], metadata={META: Constraint(size=4)})
 
     @classmethod
     def from_matrix(cls, T: np.ndarray, *, frame_id: str = "world", child_frame_id: str = "",
@@ -266,8 +360,8 @@ class Twist(Message):
     """A 6-D velocity (for example the camera velocity nu_c of eq. 7) in ``frame_id``."""
 
     frame_id: str = ""
-    linear: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
-    angular: list[float] = field(default_factory=lambda: [0.0, 0.0, 0.0])
+    linear: list[float] = _sized(3)
+    angular: list[float] = _sized(3)
 
 
 # --------------------------------------------------------------------------- perception
@@ -289,12 +383,20 @@ class Features(Message):
     method: str = ""
     width: int = 0  # the image's size in pixels
     height: int = 0
-    K: list[float] = field(default_factory=lambda: [0.0] * 9)  # the image's intrinsics
-    points: np.ndarray = field(default_factory=lambda: np.zeros((0, 2), np.float32))  # (N, 2) px
-    ids: np.ndarray = field(default_factory=lambda: np.zeros(0, np.int64))
-    tracked: np.ndarray = field(default_factory=lambda: np.zeros(0, bool))  # (N,) from the previous frame
-    descriptors: np.ndarray = field(default_factory=lambda: np.zeros((0, 0), np.uint8))  # (N, D)
+    K: list[float] = _sized(9)  # the image's intrinsics
+    points: np.ndarray = _arr(np.float32, (None, 2))  # (N, 2) px
+    ids: np.ndarray = _arr(np.int64, kinds="iu")
+    tracked: np.ndarray = _arr(np.bool_, kinds="b")  # (N,) from the previous frame
+    descriptors: np.ndarray = _arr(np.uint8, (None, None), kinds="uf")  # (N, D)
     compute_ms: float = 0.0  # wall ms the perception node spent on this image
+
+    def violation(self) -> str | None:
+        n = len(self.points)
+        if len(self.ids) != n or len(self.tracked) != n:
+            return f"{n} points but {len(self.ids)} ids and {len(self.tracked)} tracked flags"
+        if len(self.descriptors) != n and self.descriptors.size:
+            return f"{n} points but {len(self.descriptors)} descriptors"
+        return None
 
 
 @message("vmrt.ServoState", version=2)  # 2: status, errors, image stamp, path
@@ -351,9 +453,10 @@ class MissionState(Message):
     """The navigation mission (Algorithm 1): where it stands and how it ended.
 
     ``stage``: ``idle`` | ``localizing`` | ``planning`` | ``following`` | ``arriving`` (the
-    last key image reached: the robot settles) | ``recovering`` | ``done``. ``outcome`` is empty while running, else ``arrived`` or ``failed``
-    (``text`` says why). ``distance_left_images`` counts key images still to reach;
-    ``distance_left_cost`` is the eq. (1) cost of the rest of the path.
+    last key image reached: the robot settles) | ``recovering`` | ``done``. ``outcome`` is
+    empty while running, else ``arrived`` or ``failed`` (``text`` says why).
+    ``distance_left_images`` counts key images still to reach; ``distance_left_cost`` is the
+    eq. (1) cost of the rest of the path.
     """
 
     goal_id: int = 0

@@ -18,8 +18,9 @@ import logging
 import os
 import queue
 import threading
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
-from typing import Any, Callable, Iterator
+from typing import Any
 
 from vmrt import bus, codec
 from vmrt.clock import Clock
@@ -76,6 +77,8 @@ class Node:
         self.received: dict[str, int] = collections.defaultdict(int)
         self._deliverers = {p: self._deliverer(p) for p in spec.inputs}
         self.decode_errors: dict[str, int] = collections.defaultdict(int)
+        #: "key: why" -> messages the plugin refused or corrected for their meaning (see reject)
+        self.rejected: dict[str, int] = {}
         self._stopping = threading.Event()
         self._waiting = False  # True while the loop blocks on an empty queue (MockNode syncs on it)
 
@@ -174,6 +177,17 @@ class Node:
         if n == 0:  # once per key expression; the count is in the node status
             self.log.warning("dropping undecodable message on %s: %s", key, err)
 
+    def reject(self, what: str, detail: str = "") -> None:
+        """Count a message that decoded but that the plugin refuses, or corrects, for what it
+        means: a NaN velocity, a target outside the joint limits, a pose outside the world.
+        ``what`` names the input and the reason (``"cmd/base_velocity: non-finite"``): counted
+        per ``what`` in the node's status (``rejected``) and logged once per ``what``, with
+        ``detail`` (the first message's values)."""
+        n = self.rejected.get(what, 0)
+        self.rejected[what] = n + 1
+        if n == 0:
+            self.log.warning("%s%s (counted in the node status, logged once)", what, f": {detail}" if detail else "")
+
     def _next(self, block: bool) -> NodeEvent | None | object:
         """One event, None when there is none (non-blocking) or _STOP."""
         while True:
@@ -265,7 +279,8 @@ class Node:
     def status(self, state: str = "running") -> NodeStatus:
         return NodeStatus(node=self.name, plugin=self.spec.name, pid=os.getpid(), state=state,
                           published=dict(self.published), received=dict(self.received),
-                          decode_errors=dict(self.decode_errors), dropped=dict(self.dropped), stamp=self.now())
+                          decode_errors=dict(self.decode_errors), dropped=dict(self.dropped),
+                          rejected=dict(self.rejected), stamp=self.now())
 
     # -- transport hooks ----------------------------------------------------------------
     def _decode(self, port: str, item: Any) -> Message | None:
@@ -407,18 +422,23 @@ class ZenohNode(Node):
         return msg
 
     def _payload_fits(self, msg: Message, sample: Any) -> bool:
-        """A type without a blob comes with an empty payload (codec.attach_payload's rule,
-        which copies nothing for such a type); else counted and logged."""
-        if msg.BLOB:
-            return True
+        """The payload is the one the header describes (codec.check_blob: an image's pixels,
+        by their size, before they are copied), or empty for a type without a blob
+        (codec.attach_payload's rule, which copies nothing for such a type); else counted
+        and logged."""
         try:
-            codec.attach_payload(msg, sample.payload, where=sample.key_expr)
+            if msg.BLOB:
+                codec.check_blob(msg, len(sample.payload), where=sample.key_expr)
+            else:
+                codec.attach_payload(msg, sample.payload, where=sample.key_expr)
         except DecodeError as e:
             self._decode_failed(str(sample.key_expr), e)
             return False
         return True
 
     def _on_clock(self, sample) -> None:
+        # decoded like any input (a stamp that is not a finite number is a DecodeError): a
+        # forged clock is counted and logged once, never a traceback in Zenoh's thread
         try:
             msg = bus.decode_sample(sample)
             if not isinstance(msg, ClockMsg):
