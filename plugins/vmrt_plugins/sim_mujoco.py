@@ -9,6 +9,11 @@ head/arm positions), ``cmd/base_velocity`` (kinematic mode: holonomic base motio
 with ``camera_lockstep``, ``servo/state`` (the image the vision loop has handled).
 Serves ``sim/reset`` (m.ResetRequest -> m.Reply): the robot standing at (x, y, yaw).
 
+Commands are untrusted: a non-finite velocity or target, an unknown joint, a reset pose
+outside the world are refused; a velocity beyond ``vmrt_sim.runner.BASE_VELOCITY_LIMITS``
+and a target outside its joint's range are saturated; each counted in the node status
+(``rejected``) and logged once (see :mod:`vmrt_sim.runner`).
+
 The loop lives in :mod:`vmrt_sim.runner`; this module only wires it to the node.
 """
 
@@ -44,7 +49,7 @@ def run(node, params: SimParams) -> None:
     """MuJoCo Nao simulator: camera, joint states, ground-truth poses, clock."""
     from vmrt_sim.runner import SimRunner  # heavy (mujoco): only when the node runs
 
-    runner = SimRunner(params, publish=node.send, log=node.log,
+    runner = SimRunner(params, publish=node.send, log=node.log, reject=node.reject,
                        clock=lambda t: node.publish_clock(t, runner.realtime_factor()))
     handlers = {"joint_targets": runner.on_joint_targets, "base_velocity": runner.on_base_velocity,
                 "camera_ack": runner.on_camera_ack}

@@ -8,11 +8,18 @@ estimate; it enables the velocity feedback) and the simulator events (``reset``)
 Every tick (``rate_hz`` of session time) it publishes joint position targets.
 
 Safety: when no reference arrived for ``timeout`` s of session time the reference is
-zero, so the robot steps in place and then stands (the gait's own stop). A reference
-with a NaN or infinite component is taken as zero.
+zero, so the robot steps in place and then stands (the gait's own stop). Inputs are
+untrusted, each refusal or correction counted in the node status (``rejected``) and
+logged once: a reference with a NaN or infinite component is refused (the previous one
+holds until ``timeout``, then the robot stops), one beyond the gait's limits (``vx_limits``,
+``vy_max``, ``wz_max``) is clipped into them; joint states and trunk poses that are not
+finite are refused (the last good ones are used).
 """
 
 from __future__ import annotations
+
+import logging
+from collections.abc import Callable
 
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, field_validator
@@ -59,12 +66,28 @@ def nao_controller(gait, params: WalkingParams):
     return WalkingController(gait, WholeBodyIK(NAO_URDF, STAND_POSTURE, IkParams(dt=dt)), cp, urdf=str(NAO_URDF))
 
 
-class WalkingNode:
-    """Holds the latest inputs and ticks a WalkingController (the plugins' logic, no bus)."""
+def _log_once(log) -> Callable[[str, str], None]:
+    """A reject() for a WalkingNode without a node (tests, tools): logged once per ``what``."""
+    seen: set[str] = set()
 
-    def __init__(self, controller, params: WalkingParams) -> None:
+    def reject(what: str, detail: str = "") -> None:
+        if what not in seen:
+            seen.add(what)
+            log.warning("%s: %s", what, detail)
+
+    return reject
+
+
+class WalkingNode:
+    """Holds the latest inputs and ticks a WalkingController (the plugins' logic, no bus).
+
+    ``reject(what, detail)`` is told of every input refused or corrected for its meaning
+    (the node's :meth:`vmrt.node.Node.reject`)."""
+
+    def __init__(self, controller, params: WalkingParams, reject: Callable[[str, str], None] | None = None) -> None:
         self.controller = controller
         self.params = params
+        self.reject = reject or _log_once(logging.getLogger("vmrt_plugins.walking"))
         self.ref = np.zeros(3)
         self.last_ref_time = -np.inf
         self.q: dict[str, float] | None = None
@@ -73,15 +96,36 @@ class WalkingNode:
         self.stopped_by_timeout = False
 
     def on_command(self, msg: m.VelocityCommand, now: float) -> None:
+        """A CoM velocity reference: finite (else refused), clipped to the gait's limits."""
+        from vmrt.locomotion.gait import clip_command
+
         ref = np.array([msg.vx, msg.vy, msg.wz], dtype=float)
-        self.ref = ref if np.all(np.isfinite(ref)) else np.zeros(3)
+        if not np.all(np.isfinite(ref)):
+            self.reject("cmd: non-finite, refused", f"{ref.tolist()}: the previous reference holds for timeout "
+                        f"({self.params.timeout:g} s), then the robot stops")
+            return
+        limits = self.controller.gait.params
+        clipped = clip_command(limits, *ref)
+        if np.any(clipped != ref):
+            self.reject("cmd: over the gait's limits, saturated",
+                        f"{ref.tolist()} clipped to {clipped.tolist()} (vx in {list(limits.vx_limits)}, "
+                        f"|vy| <= {limits.vy_max}, |wz| <= {limits.wz_max})")
+        self.ref = clipped
         self.last_ref_time = now
 
     def on_joint_states(self, msg: m.JointState) -> None:
-        if len(msg.names) == len(msg.position):
-            self.q = {n: float(v) for n, v in zip(msg.names, msg.position, strict=True)}
+        if len(msg.names) != len(msg.position) or not np.all(np.isfinite(msg.position)):
+            self.reject("joint_states: not finite, or not one position per name, refused",
+                        f"{len(msg.names)} names, positions {np.asarray(msg.position).tolist()[:5]}...")
+            return
+        self.q = {n: float(v) for n, v in zip(msg.names, msg.position, strict=True)}
 
     def on_torso_pose(self, msg: m.Pose) -> None:
+        if not (np.all(np.isfinite(msg.position)) and np.all(np.isfinite(msg.orientation))
+                and abs(float(np.linalg.norm(msg.orientation)) - 1.0) < 1e-3):
+            self.reject("torso_pose: not a finite pose with a unit quaternion, refused",
+                        f"position {list(msg.position)}, orientation {list(msg.orientation)}")
+            return
         self.T_world_trunk = msg.matrix()
 
     def on_event(self, msg: m.Event) -> None:
@@ -104,7 +148,7 @@ class WalkingNode:
 
 def run_walking(node, params: WalkingParams, controller) -> None:
     """The event loop of a walking plugin around ``controller``."""
-    w = WalkingNode(controller, params)
+    w = WalkingNode(controller, params, reject=node.reject)
     handlers = {"cmd": lambda msg: w.on_command(msg, node.now()), "events": w.on_event}
     node.every(1.0 / params.rate_hz, "tick")
     for ev in node.events():

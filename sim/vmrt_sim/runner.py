@@ -8,6 +8,17 @@ Output names handed to ``publish``: ``clock`` (m.Clock), ``image`` (m.Image, wit
 ``joint_states`` (m.JointState), ``camera_pose`` and ``torso_pose`` (m.Pose in ``world``),
 ``events`` (m.Event: ``fall``, ``reset``, ``collision``, ``started``). Every message's
 ``stamp`` is the simulated time (s) it describes.
+
+Commands are checked for what they mean where they enter (their types were checked when
+they were decoded), and each refusal or correction goes to ``reject(what, detail)`` (the
+node's :meth:`vmrt.node.Node.reject`: counted in its status, logged once):
+
+- base velocity: a non-finite component refuses the command (the previous one holds until
+  ``cmd_timeout``, then the base stops); beyond :data:`BASE_VELOCITY_LIMITS` it is scaled
+  down into them, its direction kept;
+- joint targets: a non-finite value or an unknown joint refuses the message; a target
+  outside the model's joint range is clipped to it;
+- reset poses: non-finite, or outside the world's arena ``[0, W] x [0, H]``: refused.
 """
 
 from __future__ import annotations
@@ -16,31 +27,65 @@ import logging
 import math
 import os
 import time
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
 
 from vmrt import messages as m
 
 from .core import Simulation, Sway
+from .model import JOINT_NAMES
 from .params import SimParams
 
 Publish = Callable[[str, Any], None]
+Reject = Callable[[str, str], None]  # (what, detail): see vmrt.node.Node.reject
 
-__all__ = ["SimParams", "SimRunner"]
+__all__ = ["BASE_VELOCITY_LIMITS", "SimParams", "SimRunner", "saturate_velocity"]
+
+#: |vx|, |vy| (m/s) and |wz| (rad/s) of the kinematic base at most: ten times a Nao's walking
+#: speed, so an experiment may run faster than the robot walks, but a runaway command cannot
+#: cross the world in a few ticks
+BASE_VELOCITY_LIMITS = (1.0, 1.0, 2.0)
+JOINT_LIMIT_TOLERANCE = 1e-6  # rad: a target this close outside its range is clipped without being counted
+
+
+def saturate_velocity(v: tuple[float, float, float], limits: tuple[float, float, float]) -> tuple[float, float, float]:
+    """``v`` scaled down so that every ``|v_i| <= limits_i``, its direction kept (``v`` finite)."""
+    ratio = max(abs(x) / lim for x, lim in zip(v, limits))
+    return v if ratio <= 1.0 else (v[0] / ratio, v[1] / ratio, v[2] / ratio)
+
+
+def _log_once(log: logging.Logger) -> Reject:
+    """A reject() for a runner without a node: counted in the returned function's ``counts``, logged once."""
+    counts: dict[str, int] = {}
+
+    def reject(what: str, detail: str = "") -> None:
+        counts[what] = counts.get(what, 0) + 1
+        if counts[what] == 1:
+            log.warning("%s: %s", what, detail)
+
+    reject.counts = counts  # type: ignore[attr-defined]
+    return reject
 
 
 class SimRunner:
     """One sim node's state: the Simulation, schedules, latest commands, fall edge detection."""
 
     def __init__(self, params: SimParams, publish: Publish, clock: Callable[[float], None] | None = None,
-                 log: logging.Logger | None = None) -> None:
+                 log: logging.Logger | None = None, reject: Reject | None = None) -> None:
         self.p = params
         self.publish = publish
         self.clock = clock
         self.log = log or logging.getLogger("vmrt_sim")
+        self.reject = reject or _log_once(self.log)
         self.sim = Simulation(params.world, mode=params.mode, width=params.width,
                               height=params.height, seed=params.seed, sway=Sway(enabled=params.sway),
                               fall_height=params.fall_height, fall_tilt=params.fall_tilt, start=params.start)
         self.K = self.sim.camera_intrinsics()
+        model = self.sim.model
+        #: joint name -> (lower, upper) rad, the model's ranges
+        self.joint_limits = {n: tuple(float(x) for x in model.jnt_range[model.joint(n).id]) for n in JOINT_NAMES}
         self._next_image = 0.0
         self._next_state = 0.0
         self._last_cmd_time = -math.inf
@@ -61,18 +106,48 @@ class SimRunner:
 
     # ------------------------------------------------------------------ inputs
     def on_joint_targets(self, msg: m.JointTargets) -> None:
-        if len(msg.names) != len(msg.position):
-            self.log.warning("joint_targets: %d names but %d positions, ignored", len(msg.names), len(msg.position))
+        """Position targets by name (one per name: checked at decode), clipped to the joint ranges."""
+        q = np.asarray(msg.position, dtype=float)
+        if len(msg.names) != len(q):  # a message made in-process (a test) skips the codec
+            self.reject("joint_targets: not one position per name, refused",
+                        f"{len(msg.names)} names, {len(q)} positions")
             return
+        if not np.all(np.isfinite(q)):
+            bad = [n for n, v in zip(msg.names, q) if not math.isfinite(v)]
+            self.reject("joint_targets: non-finite, refused", f"{', '.join(bad[:5])} not finite (t={msg.stamp:.3f})")
+            return
+        unknown = [n for n in msg.names if n not in self.joint_limits]
+        if unknown:
+            self.reject("joint_targets: unknown joint, refused",
+                        f"no joint {', '.join(map(repr, unknown[:5]))} in the model")
+            return
+        lo = np.array([self.joint_limits[n][0] for n in msg.names])
+        hi = np.array([self.joint_limits[n][1] for n in msg.names])
+        clipped = np.clip(q, lo, hi)
+        outside = np.abs(clipped - q) > JOINT_LIMIT_TOLERANCE
+        if np.any(outside):
+            i = int(np.argmax(np.abs(clipped - q)))
+            self.reject("joint_targets: outside the joint limits, saturated",
+                        f"{msg.names[i]} {q[i]:.3f} rad clipped into [{lo[i]:.3f}, {hi[i]:.3f}]")
         try:
-            self.sim.set_joint_targets(dict(zip(msg.names, (float(v) for v in msg.position))))
+            self.sim.set_joint_targets(dict(zip(msg.names, clipped.tolist())))
         except Exception as e:  # noqa: BLE001 - a bad message must not stop the simulator
-            self.log.warning("joint_targets ignored: %s", e)
+            self.reject("joint_targets: refused by the simulation", str(e))
             return
         self._targets_stamp = float(msg.stamp)
 
     def on_base_velocity(self, msg: m.VelocityCommand) -> None:
-        self.sim.set_base_velocity(msg.vx, msg.vy, msg.wz)
+        """A body-frame velocity (kinematic mode): finite, saturated into BASE_VELOCITY_LIMITS."""
+        v = (float(msg.vx), float(msg.vy), float(msg.wz))
+        if not all(math.isfinite(x) for x in v):
+            self.reject("base_velocity: non-finite, refused", f"({v[0]}, {v[1]}, {v[2]}): the previous command holds "
+                        f"for cmd_timeout ({self.p.cmd_timeout:g} s), then the base stops")
+            return
+        sat = saturate_velocity(v, BASE_VELOCITY_LIMITS)
+        if sat != v:
+            self.reject("base_velocity: over the limits, saturated",
+                        f"({v[0]:g}, {v[1]:g}, {v[2]:g}) scaled into |vx|, |vy|, |wz| <= {BASE_VELOCITY_LIMITS}")
+        self.sim.set_base_velocity(*sat)
         self._last_cmd_time = self.sim.time
 
     def on_camera_ack(self, msg: m.ServoState) -> None:
@@ -81,9 +156,17 @@ class SimRunner:
             self._ack_stamp = s
 
     def on_reset(self, req: m.ResetRequest) -> m.Reply:
-        if not all(math.isfinite(v) for v in (req.x, req.y, req.yaw)):
-            return m.Reply(ok=False, text="reset: non-finite pose")
-        self.reset(req.x, req.y, req.yaw)
+        """Put the robot at (x, y, yaw): finite, inside the world's arena; else refused."""
+        x, y, yaw = float(req.x), float(req.y), float(req.yaw)
+        if not all(math.isfinite(v) for v in (x, y, yaw)):
+            self.reject("reset: non-finite pose, refused", f"({x}, {y}, {yaw})")
+            return m.Reply(ok=False, text=f"reset: non-finite pose ({x}, {y}, {yaw})")
+        W, H = self.sim.world.spec.size
+        if not (0.0 <= x <= W and 0.0 <= y <= H):
+            why = f"({x:g}, {y:g}) is outside the world {self.sim.world.name!r}, [0, {W:g}] x [0, {H:g}] m"
+            self.reject("reset: outside the world, refused", why)
+            return m.Reply(ok=False, text=f"reset: {why}")
+        self.reset(x, y, yaw)
         return m.Reply(ok=True, text=f"reset to ({req.x:.3f}, {req.y:.3f}, {req.yaw:.3f})")
 
     def reset(self, x: float | None = None, y: float | None = None, yaw: float | None = None) -> None:
@@ -144,8 +227,8 @@ class SimRunner:
             coll = sim.in_collision()
             if coll and not self._was_colliding:
                 x, y, _ = sim.base_pose()
-                self.publish("events", m.Event(kind="collision", text=f"base at ({x:.2f}, {y:.2f}) is inside an obstacle",
-                                               data={"x": x, "y": y}, stamp=t))
+                self.publish("events", m.Event(kind="collision", data={"x": x, "y": y}, stamp=t,
+                                               text=f"base at ({x:.2f}, {y:.2f}) is inside an obstacle"))
             self._was_colliding = coll
         if self.viewer is not None:
             if self.viewer.is_running():
