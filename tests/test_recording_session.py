@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+
 from vmrt import bus, codec
 from vmrt import messages as m
 from vmrt.config import load_config
@@ -192,8 +193,8 @@ def test_replay_timing_and_bytes(tmp_path, rate):
     a = bus.open_session(bus.ZenohSettings(listen=[f"tcp/127.0.0.1:{port}"]))
     b = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=[f"tcp/127.0.0.1:{port}"]))
     got, clocks = [], []
-    subs = [b.declare_subscriber(bus.key(NS, "example/ticks"),
-                                 lambda s: got.append((time.monotonic(), s.attachment.to_bytes(), s.payload.to_bytes()))),
+    subs = [b.declare_subscriber(bus.key(NS, "example/ticks"), lambda s: got.append(
+                (time.monotonic(), s.attachment.to_bytes(), s.payload.to_bytes()))),
             b.declare_subscriber(bus.key(NS, "clock"), lambda s: clocks.append(codec.decode(s.attachment.to_bytes())))]
     try:
         time.sleep(0.5)
@@ -225,6 +226,7 @@ def test_check_reproduces_downstream_outputs(ticker_recording, capsys):
 
 def test_bag_info_json(ticker_recording, capsys):
     from typer.testing import CliRunner
+
     from vmrt.cli import app
 
     res = CliRunner().invoke(app, ["bag", "info", str(ticker_recording), "--json"])
@@ -283,6 +285,7 @@ def test_live_view_advertises_and_streams(tmp_path):
 def test_live_view_channels_for_camera_points_and_trajectory():
     """In process (no Zenoh): the derived channels are advertised with Foxglove's schemas."""
     import websockets
+
     from vmrt.memory.graph import KeyImage, VisualMemory
     from vmrt.recording.liveview import LiveView, LiveViewOptions
 
@@ -333,8 +336,9 @@ def test_vmrt_record_joins_a_running_session(tmp_path):
         launcher.start()
         _wait_running(launcher)
         connect = launcher.endpoints[0]
-        res = subprocess.run([sys.executable, "-c", "from vmrt.cli import main; main()", "record", "example/ticks", "-o", str(out),
-                              "-N", NS, "-e", connect, "--duration", "2"], capture_output=True, text=True, timeout=60)
+        res = subprocess.run([sys.executable, "-c", "from vmrt.cli import main; main()", "record", "example/ticks",
+                              "-o", str(out), "-N", NS, "-e", connect, "--duration", "2"],
+                             capture_output=True, text=True, timeout=60)
     finally:
         launcher.shutdown()
     assert res.returncode == 0, res.stderr
@@ -452,3 +456,106 @@ def test_view_gets_the_session_memory(tmp_path):
     p.write_text("memory: {path: /tmp/some/memory}\nview: {enabled: true}\n")
     view = load_config(p).node("view")
     assert view.plugin == "live_view" and view.params == {"port": 8765, "memory": "/tmp/some/memory"}
+
+
+def _raw_event(**fields) -> bus.RawSample:
+    """An Event sample whose header fields may be forged (a stamp of 1e12, a string)."""
+    import msgpack
+
+    values = {"stamp": 0.0, "seq": 0, "kind": "", "text": "", "data": {}, **fields}
+    header = msgpack.packb(["vmrt.Event", 1, list(values.values())], use_bin_type=True)
+    return bus.RawSample(bus.key(NS, "example/ticks"), header, b"")
+
+
+def test_one_message_never_stops_the_recording(tmp_path, monkeypatch, caplog):
+    """Stamps the file could not hold are refused at decode; a message that decodes but
+    cannot be transcoded is counted and skipped; the recording goes on and reads back."""
+    from vmrt.recording.session import SessionRecorder
+
+    real = tc.to_view
+    monkeypatch.setattr(tc, "to_view", lambda msg: (_ for _ in ()).throw(ValueError("poison"))
+                        if getattr(msg, "kind", "") == "poison" else real(msg))
+    rec = Recorder(tmp_path / "robust.mcap", namespace=NS)
+    sr = SessionRecorder(lambda pattern, cb: None, rec, namespace=NS, flush_period_s=0.2, max_backlog_bytes=1 << 20)
+    sr.start()
+    samples = [_raw_event(seq=0, stamp=1.0), _raw_event(seq=1, stamp=1e12), _raw_event(seq=2, stamp="2.0"),
+               _raw_event(seq=3, stamp=float("nan")), _raw_event(seq=4, kind="poison"), _raw_event(seq=5, stamp=6.0)]
+    with caplog.at_level("WARNING", logger="vmrt.recording"):
+        for s in samples:
+            sr._on_sample(s)
+        sr.stop()
+    assert sr.error is None
+    r = Recording(tmp_path / "robust.mcap")
+    assert r.finalized
+    assert [x.message().seq for x in r.messages(["example/ticks"])] == [0, 5]
+    key = bus.key(NS, "example/ticks")
+    assert r.recorder_stats()["undecodable"] == {key: 3} and r.recorder_stats()["untranscodable"] == {key: 1}
+    assert sum("cannot be written (ValueError: poison)" in x.getMessage() for x in caplog.records) == 1
+
+
+def test_a_full_disk_stops_the_recorder_with_one_clear_error(tmp_path):
+    """/dev/full: the writer thread says so once and stops, on_failure is told, stop() raises
+    the error; the recorder plugin then ends at once (its node process exits 1)."""
+    import threading
+
+    from vmrt.errors import VmrtError
+    from vmrt.recording.session import SessionRecorder
+    from vmrt_plugins.recorder import recorder
+
+    if not os.path.exists("/dev/full"):
+        pytest.skip("no /dev/full on this machine")
+    failed = threading.Event()
+    sr = SessionRecorder(lambda pattern, cb: None, Recorder("/dev/full", namespace=NS), namespace=NS,
+                         flush_period_s=0.2, max_backlog_bytes=1 << 20, on_failure=lambda e: failed.set())
+    sr.start()
+    for i in range(3):
+        sr._on_sample(_raw_event(seq=i, stamp=float(i)))
+    assert failed.wait(5)
+    sr._on_sample(_raw_event(seq=3))  # nothing more is queued
+    with pytest.raises(VmrtError, match=r"^recording /dev/full: cannot write \(No space left on device\), nothing "
+                                        r"was recorded$"):
+        sr.stop()
+    node = MockNode(recorder, params={"path": "/dev/full"})
+    node.start()
+    node.feed_raw("example/ticks", *codec.encode(m.Event(kind="tick", stamp=0.5)))
+    node._thread.join(10)
+    assert not node._thread.is_alive()  # it stopped by itself
+    assert isinstance(node.error, VmrtError) and "No space left on device" in str(node.error)
+
+
+def test_a_disk_that_fills_up_mid_recording_keeps_what_was_finished(tmp_path):
+    """The file limit reached after some messages (RLIMIT_FSIZE in a child process, as a disk
+    filling up): the error says how many were written, and the finished chunks recover."""
+    import subprocess
+    import sys
+
+    path = tmp_path / "full.mcap"
+    script = """
+import resource, signal, sys
+signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # the write fails with EFBIG instead
+resource.setrlimit(resource.RLIMIT_FSIZE, (200_000, 200_000))
+from vmrt import messages as m
+from vmrt.errors import VmrtError
+from vmrt.recording.writer import Recorder
+rec = Recorder(sys.argv[1], namespace="rectest", chunk_size=20_000, compression="none")
+for i in range(100_000):
+    try:
+        rec.write_message("vmrt/rectest/example/ticks", m.Event(kind="tick", seq=i, stamp=0.05 * i, text="x" * 400),
+                          1_700_000_000_000_000_000 + i * 50_000_000)
+    except VmrtError as e:
+        print(i, e)
+        break
+try:
+    rec.close()
+except VmrtError as e:
+    print("close:", e)
+"""
+    r = subprocess.run([sys.executable, "-c", script, str(path)], capture_output=True, text=True, timeout=60)
+    assert r.returncode == 0 and "Traceback" not in r.stderr, r.stdout + r.stderr
+    first, second = r.stdout.splitlines()
+    n = int(first.split()[0])
+    assert f"cannot write (File too large), after {n} messages: the recording stopped there" in first, first
+    assert second.startswith("close: recording") and "File too large" in second
+    recover(path, tmp_path / "fixed.mcap")
+    seqs = [x.message().seq for x in Recording(tmp_path / "fixed.mcap").messages()]
+    assert seqs == list(range(len(seqs))) and n - 50 <= len(seqs) <= n  # lost: the chunk in progress (~45)

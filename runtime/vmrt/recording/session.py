@@ -9,7 +9,10 @@ Both take the bus as functions, so a plugin passes its node's public raw API
   writes, so a slow chunk compression never stalls reception. The queue holds at most
   ``max_backlog_bytes``: past that (a disk or a compression that cannot keep up), new
   samples are dropped, counted per key, logged once per key and written into the file's
-  statistics, instead of memory growing until the machine swaps.
+  statistics, instead of memory growing until the machine swaps. The writer thread never
+  dies from one message (a sample that fails is counted and skipped); when the file cannot
+  be written for good (a full disk) it says so once, stops, and calls ``on_failure``
+  (the recorder node stops, and exits with status 1).
 - :class:`Replayer`: publishes a recording's messages back on their keys, header and
   payload byte for byte as recorded (``seq`` and ``stamp`` included), at the recorded
   log-time spacing divided by ``rate``. A recording that holds the session ``clock``
@@ -23,11 +26,13 @@ import logging
 import queue
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Callable
+from typing import Any
 
 from vmrt import bus
 from vmrt.config import RecordingSettings
+from vmrt.errors import VmrtError
 from vmrt.messages import Clock
 from vmrt.recording.reader import Recording, matches_any
 from vmrt.recording.writer import Recorder
@@ -46,8 +51,10 @@ class SessionRecorder:
     ``subscribe(pattern, callback)`` is the bus (``node.subscribe_raw``)."""
 
     def __init__(self, subscribe: Subscribe, recorder: Recorder, *, namespace: str, topics: list[str] | None = None,
-                 exclude: list[str] | None = None, flush_period_s: float, max_backlog_bytes: int) -> None:
+                 exclude: list[str] | None = None, flush_period_s: float, max_backlog_bytes: int,
+                 on_failure: Callable[[BaseException], None] | None = None) -> None:
         self.subscribe = subscribe
+        self.on_failure = on_failure
         self.recorder = recorder
         self.namespace = namespace
         self.topics = list(topics or ["**"])
@@ -69,7 +76,9 @@ class SessionRecorder:
         self._queued = self._queued_bytes = 0
         self._done = self._done_bytes = 0
         self._qlock = threading.Lock()
-        self.error: BaseException | None = None
+        self.error: BaseException | None = None  # why the writer thread stopped early
+        #: key -> samples the writer thread could not handle (an unexpected error; logged once per key)
+        self.failed: dict[str, int] = {}
 
     def start(self) -> None:
         self._thread.start()
@@ -77,6 +86,8 @@ class SessionRecorder:
             self._subs.append(self.subscribe(t, self._on_sample))
 
     def _on_sample(self, sample: bus.RawSample) -> None:
+        if self.error is not None:  # the writer stopped: nothing more is queued
+            return
         t = time.time_ns()
         n = len(sample.payload) + len(sample.header)
         with self._qlock:
@@ -114,7 +125,7 @@ class SessionRecorder:
                 if item is not None:
                     key, att, pay, t = item
                     if self._wanted(key, cache):
-                        self.recorder.write(key, att, pay, t)
+                        self._write(key, att, pay, t)
                         self.received += 1
                     else:
                         self.excluded += 1
@@ -126,9 +137,24 @@ class SessionRecorder:
                     last_flush = now
                 if item is None and self._stop.is_set():
                     return
-        except BaseException as e:  # surfaced by stop()
+        except BaseException as e:  # the file cannot be written (a VmrtError saying so): surfaced by stop()
             self.error = e
-            log.error("recorder: %s", e)
+            if self.on_failure is None:
+                log.error("recorder: %s", e)
+            else:  # its owner reports it
+                self.on_failure(e)
+
+    def _write(self, key: str, att: bytes, pay: bytes, t: int) -> None:
+        """One sample; an error that is not the file's (a VmrtError) is counted and skipped."""
+        try:
+            self.recorder.write(key, att, pay, t)
+        except VmrtError:
+            raise
+        except Exception as e:  # noqa: BLE001 - one message never stops the recording
+            n = self.failed[key] = self.failed.get(key, 0) + 1
+            if n == 1:
+                log.error("recorder: a sample on %s could not be written (%s: %s); skipped, counted",
+                          key, type(e).__name__, e)
 
     def stop(self) -> None:
         """Undeclare the subscribers, write what is queued, finalize the file."""
@@ -142,18 +168,28 @@ class SessionRecorder:
         if self._thread.is_alive():
             self._thread.join()
         self.recorder.dropped.update(self.dropped)
-        self.recorder.close()
+        for k, n in self.failed.items():
+            self.recorder.untranscodable[k] = self.recorder.untranscodable.get(k, 0) + n
+        try:
+            self.recorder.close()
+        except VmrtError as e:
+            if self.error is None:
+                log.error("recorder: %s", e)
+                self.error = e
         if self.error is not None:
             raise self.error
 
 
 def start_recording(subscribe: Subscribe, settings: RecordingSettings, *, namespace: str,
-                    metadata: dict[str, str] | None = None) -> SessionRecorder:
-    """Open the file of ``settings`` and start recording what ``subscribe`` delivers."""
+                    metadata: dict[str, str] | None = None,
+                    on_failure: Callable[[BaseException], None] | None = None) -> SessionRecorder:
+    """Open the file of ``settings`` and start recording what ``subscribe`` delivers;
+    ``on_failure(error)`` is called (on the writer thread) if the file cannot be written."""
     rec = Recorder(settings.file(namespace), namespace=namespace, compression=settings.compression,
                    chunk_size=settings.chunk_size, metadata=metadata)
     sr = SessionRecorder(subscribe, rec, namespace=namespace, topics=settings.topics, exclude=settings.exclude,
-                         flush_period_s=settings.flush_period_s, max_backlog_bytes=int(settings.max_backlog_mb * 1e6))
+                         flush_period_s=settings.flush_period_s, max_backlog_bytes=int(settings.max_backlog_mb * 1e6),
+                         on_failure=on_failure)
     sr.start()
     return sr
 

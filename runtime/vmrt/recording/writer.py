@@ -10,12 +10,20 @@ The file layout (two channels per key, times, metadata) is described in
 exceed ``chunk_size`` bytes or when :meth:`Recorder.flush` is called (the recorder node
 flushes every second), and every finished chunk is handed to the OS at once, so a
 recorder killed with SIGKILL loses at most the chunk in progress.
+
+One message never stops a recording: a sample that does not decode is counted in
+:attr:`Recorder.errors`, one that decodes but cannot be transcoded in
+:attr:`Recorder.untranscodable` (logged once per key), and neither is written. A file that
+cannot be written (a full disk) is another matter: :meth:`Recorder.write` raises a
+:class:`~vmrt.errors.VmrtError` saying so, and every later call does too
+(:attr:`Recorder.failed`); the chunks finished before it are on disk.
 """
 
 from __future__ import annotations
 
 import datetime as _dt
 import json
+import logging
 import os
 from dataclasses import dataclass
 from pathlib import Path
@@ -32,6 +40,9 @@ META_SESSION = "vmrt"  # metadata record: namespace, started, format
 META_STATS = "vmrt.recorder"  # metadata record at close: per-key counts and gaps (JSON)
 
 _DEFAULTS = RecordingSettings()  # the library defaults are the config's
+_U64 = 1 << 64  # MCAP times are u64 nanoseconds
+
+log = logging.getLogger("vmrt.recording")
 
 
 @dataclass
@@ -87,19 +98,26 @@ class Recorder:
         except OSError as e:
             raise VmrtError(f"recording: cannot write {self.path}: {e.strerror}") from None
         self._writer = Writer(self._file, chunk_size=chunk_size, compression=_compression(compression))
-        self._writer.start(profile=PROFILE, library="vmrt")
         started = _dt.datetime.now(_dt.UTC).isoformat()
-        self._writer.add_metadata(META_SESSION, {"namespace": namespace, "format": FORMAT,
-                                                 "codec": str(codec.FORMAT), "started": started,
-                                                 **(metadata or {})})
+        try:
+            self._writer.start(profile=PROFILE, library="vmrt")
+            self._writer.add_metadata(META_SESSION, {"namespace": namespace, "format": FORMAT,
+                                                     "codec": str(codec.FORMAT), "started": started,
+                                                     **(metadata or {})})
+        except OSError as e:
+            self._file.close()
+            raise VmrtError(f"recording: cannot write {self.path}: {e.strerror}") from None
         self._schemas: dict[str, int] = {}
         self._channels: dict[tuple[str, str], _Channels] = {}
         self._tf: int | None = None
         self.stats: dict[str, SeqStats] = {}
         self.errors: dict[str, int] = {}  # key -> undecodable messages (not recorded)
+        self.untranscodable: dict[str, int] = {}  # key -> messages that decoded but could not be written
         self.dropped: dict[str, int] = {}  # key -> messages the recorder dropped (backlog full)
         self.bytes_in = 0
+        self.written = 0  # messages written
         self.closed = False
+        self.failed: VmrtError | None = None  # set when the file could not be written: nothing more is
 
     # -- channels -------------------------------------------------------------------------
     def _schema(self, s: tc.SchemaDef) -> int:
@@ -131,7 +149,8 @@ class Recorder:
         """Record one sample of ``key`` (the codec's header and payload, as received).
 
         Returns the decoded message, or None when the sample is not a vmrt message
-        (counted in :attr:`errors`, not written)."""
+        (counted in :attr:`errors`, not written) or cannot be transcoded (counted in
+        :attr:`untranscodable`). Raises a VmrtError when the file cannot be written."""
         if self.closed:
             raise VmrtError(f"recording {self.path}: write after close")
         try:
@@ -139,54 +158,96 @@ class Recorder:
         except DecodeError:
             self.errors[key] = self.errors.get(key, 0) + 1
             return None
-        self.write_decoded(key, msg, header, payload, log_time_ns)
-        return msg
+        return msg if self.write_decoded(key, msg, header, payload, log_time_ns) else None
 
     def write_message(self, key: str, msg: Message, log_time_ns: int) -> None:
         """Record a message object (encodes it first; for tests and tools)."""
         header, payload = codec.encode(msg)
         self.write_decoded(key, msg, header, payload, log_time_ns)
 
-    def write_decoded(self, key: str, msg: Message, header: bytes, payload: bytes, log_time_ns: int) -> None:
-        ch = self._channels_for(key, msg)
-        pub = tc.stamp_ns(msg.stamp)
-        seq = int(msg.seq) & 0xFFFFFFFF
-        w = self._writer
-        w.add_message(ch.view, log_time=log_time_ns, data=tc.to_view(msg), publish_time=pub, sequence=seq)
-        if ch.is_pose and msg.child_frame_id:  # type: ignore[attr-defined]
-            if self._tf is None:
-                self._tf = w.register_channel(topic=tc.TF_TOPIC, message_encoding="protobuf",
-                                              schema_id=self._schema(tc.tf_schema()),
-                                              metadata={tc.META_ROLE: "tf"})
-            w.add_message(self._tf, log_time=log_time_ns, data=tc.to_frame_transform(msg),  # type: ignore[arg-type]
-                          publish_time=pub, sequence=seq)
-        w.add_message(ch.exact, log_time=log_time_ns, data=tc.exact_bytes(header, payload, omit_payload=ch.omit_payload),
-                      publish_time=pub, sequence=seq)
-        self._file.flush()  # a chunk finished inside add_message reaches the OS now
+    def write_decoded(self, key: str, msg: Message, header: bytes, payload: bytes, log_time_ns: int) -> bool:
+        """Write a decoded message; False (counted, logged once per key) if it cannot be
+        transcoded, a VmrtError if the file cannot be written."""
+        if self.failed is not None:
+            raise self.failed
+        try:  # everything that depends on the message first, so a bad one writes nothing
+            pub = tc.stamp_ns(msg.stamp)
+            seq = int(msg.seq) & 0xFFFFFFFF
+            if not (0 <= pub < _U64 and 0 <= log_time_ns < _U64):
+                raise ValueError(f"stamp {msg.stamp!r} s or log time {log_time_ns} ns beyond MCAP's u64 nanoseconds")
+            view = tc.to_view(msg)
+            tf = tc.to_frame_transform(msg) if isinstance(msg, Pose) and msg.child_frame_id else None
+            exact = tc.exact_bytes(header, payload, omit_payload=tc.blob_in_view(type(msg)))
+        except Exception as e:  # noqa: BLE001 - one message never stops the recording
+            n = self.untranscodable[key] = self.untranscodable.get(key, 0) + 1
+            if n == 1:
+                log.warning("recorder: a %s on %s cannot be written (%s: %s); skipped, counted in the file's "
+                            "statistics", msg.TYPE, key, type(e).__name__, e)
+            return False
+        try:
+            ch = self._channels_for(key, msg)
+            w = self._writer
+            w.add_message(ch.view, log_time=log_time_ns, data=view, publish_time=pub, sequence=seq)
+            if tf is not None:
+                if self._tf is None:
+                    self._tf = w.register_channel(topic=tc.TF_TOPIC, message_encoding="protobuf",
+                                                  schema_id=self._schema(tc.tf_schema()),
+                                                  metadata={tc.META_ROLE: "tf"})
+                w.add_message(self._tf, log_time=log_time_ns, data=tf, publish_time=pub, sequence=seq)
+            w.add_message(ch.exact, log_time=log_time_ns, data=exact, publish_time=pub, sequence=seq)
+            self._file.flush()  # a chunk finished inside add_message reaches the OS now
+        except OSError as e:
+            raise self._fail(e) from None
         st = self.stats.get(key)
         if st is None:
             st = self.stats[key] = SeqStats()
         st.add(int(msg.seq))
         self.bytes_in += len(header) + len(payload)
+        self.written += 1
+        return True
+
+    def _fail(self, e: OSError) -> VmrtError:
+        """The error of a file that cannot be written (kept: every later write raises it)."""
+        if self.failed is None:
+            where = (f"after {self.written} messages: the recording stopped there (`vmrt bag recover {self.path}` "
+                     "salvages the chunks finished before)") if self.written else "nothing was recorded"
+            self.failed = VmrtError(f"recording {self.path}: cannot write ({e.strerror or e}), {where}")
+        return self.failed
 
     def flush(self) -> None:
-        """Finish the chunk in progress and hand everything to the OS."""
+        """Finish the chunk in progress and hand everything to the OS (a VmrtError if it cannot)."""
+        if self.failed is not None:
+            raise self.failed
         if not self.closed:
-            self._writer.flush()
-            self._file.flush()
+            try:
+                self._writer.flush()
+                self._file.flush()
+            except OSError as e:
+                raise self._fail(e) from None
 
     def stats_json(self) -> dict:
         return {"keys": {k: vars(s) for k, s in self.stats.items()}, "undecodable": dict(self.errors),
-                "dropped_backlog": dict(self.dropped)}
+                "untranscodable": dict(self.untranscodable), "dropped_backlog": dict(self.dropped)}
 
     def close(self) -> None:
-        """Write the per-key statistics, the summary and the footer; close the file."""
+        """Write the per-key statistics, the summary and the footer; close the file. A file
+        that could not be written is closed as it is, and the VmrtError raised."""
         if self.closed:
             return
-        self._writer.add_metadata(META_STATS, {"stats": json.dumps(self.stats_json())})
-        self._writer.finish()
-        self._file.close()
         self.closed = True
+        if self.failed is None:
+            try:
+                self._writer.add_metadata(META_STATS, {"stats": json.dumps(self.stats_json())})
+                self._writer.finish()
+                self._file.close()
+                return
+            except OSError as e:
+                self._fail(e)
+        try:
+            self._file.close()
+        except OSError:
+            pass  # what was buffered cannot be written either
+        raise self.failed  # type: ignore[misc]
 
     def __enter__(self) -> Recorder:
         return self
