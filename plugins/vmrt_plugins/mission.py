@@ -128,6 +128,7 @@ class Mission:
             self._finish("failed", str(e), now)
             return m.Reply(ok=False, text=str(e), data={"goal_id": g.goal_id})
         self.goal = Goal(self.n_goals, str(target), tid, now)
+        self.trajectory = []  # the walked path of this goal (a long session holds many)
         self.attempts = 0
         self._event("goal", f"goal {self.goal.goal_id}: {target} (key image {tid})")
         self._set_stage("localizing", now)
