@@ -12,6 +12,11 @@ Publishes the recorded messages byte for byte on their keys with the recorded ti
 replayed, or, for a recording without one, a clock is made from the log times.
 The node ends (exit 0) when the file is done, unless ``loop``.
 
+**Latched inputs** (``latched``, e.g. ``servo/path``; ``vmrt replay --check`` names the
+latched inputs of the nodes it re-runs): each message on such a key is followed by a
+pause of ``latched_settle_s``, so that it reaches its subscribers before whatever the
+replay sends next (see :func:`_settling`).
+
 **Lockstep** (``lockstep``: keys that the session's nodes produce anew, as
 ``vmrt replay --check`` does with the keys it compares): the simulator's camera lockstep,
 replayed. The recorded messages of those keys are not published. Each message on a
@@ -63,6 +68,9 @@ class ReplayParams(BaseModel):
                                           "the replayed keys of type vmrt.Image)")
     lockstep_timeout_s: float = Field(2.0, gt=0, description="wall s to wait for a lockstep output, then go on "
                                       "without it")
+    latched: list[str] = Field(default_factory=list, description="keys the session's nodes take as latched inputs "
+                               "(the servoing node's path): each message is followed by a pause of latched_settle_s")
+    latched_settle_s: float = Field(0.2, ge=0, description="wall s between a latched key's message and the next one")
 
     @model_validator(mode="after")
     def _lockstep_once(self) -> ReplayParams:
@@ -74,15 +82,20 @@ class ReplayParams(BaseModel):
 class OutputGate:
     """The lockstep of a replay with the nodes it feeds, in stamps (ns, the session clock).
 
-    ``periods``: the stamps of the recorded messages that open a period (images), sorted;
-    ``recorded``: per lockstep key, the sorted stamps of its recorded outputs. A message
-    stamped ``s`` waits (:meth:`wait`) until, per key, the nodes have produced
-    (:meth:`produced`) as many outputs stamped in ``[first period, p)`` as the recording
-    holds, ``p`` being the last period stamp at or before ``s``; at most ``timeout_s``,
-    then the missing ones are given up (logged once per key)."""
+    ``periods``: the stamps of the recorded messages that open a period (images, on the
+    keys ``on``), sorted; ``recorded``: per lockstep key, the sorted stamps of its recorded
+    outputs. A message stamped ``s`` waits (:meth:`wait`) until, per key, the nodes have
+    produced (:meth:`produced`) as many outputs stamped in ``[first period, p)`` as the
+    recording holds, ``p`` being the last period stamp at or before ``s``; at most
+    ``timeout_s``, then the missing ones are given up (logged once per key). Through
+    :meth:`publisher`, a message that is not an image waits at most for the outputs of the
+    last image published: a node may stamp ahead of the simulator (the mission's state at
+    the next image's time, recorded before the current image)."""
 
-    def __init__(self, periods: list[int], recorded: dict[str, list[int]], timeout_s: float, log=None) -> None:
+    def __init__(self, periods: list[int], recorded: dict[str, list[int]], timeout_s: float, log=None,
+                 on: set[str] | frozenset[str] = frozenset()) -> None:
         self.periods = sorted(periods)
+        self.on = set(on)
         self.recorded = {k: sorted(v) for k, v in recorded.items()}
         self.keys = set(recorded)
         self.timeout_s = timeout_s
@@ -132,31 +145,40 @@ class OutputGate:
                 self._cond.wait(min(left, 0.05))
 
     def publisher(self, publish, stop: threading.Event):
-        """``publish(suffix, header, payload)`` in lockstep: lockstep keys are left out; any
-        other message waits until the nodes have caught up with its period."""
+        """``publish(suffix, header, payload)`` in lockstep: a message waits until the nodes
+        have caught up with its period."""
         from vmrt import codec
         from vmrt.recording.transcode import stamp_ns
 
-        keys = self.keys
+        cap = [self.periods[0] if self.periods else 0]  # the period after the last image published
 
         def gated(suffix: str, header: bytes, payload: bytes) -> None:
-            if suffix in keys:
+            t = stamp_ns(codec.decode_header(header, where=suffix).stamp)
+            image = suffix in self.on
+            self.wait(t if image else min(t, cap[0]), stop)
+            if stop.is_set():
                 return
-            self.wait(stamp_ns(codec.decode_header(header, where=suffix).stamp), stop)
-            if not stop.is_set():
-                publish(suffix, header, payload)
+            publish(suffix, header, payload)
+            if image:
+                i = bisect.bisect_right(self.periods, t)
+                cap[0] = max(cap[0], self.periods[i] if i < len(self.periods) else t + 1)
 
         return gated
 
 
+def replayed_keys(rec, params: ReplayParams) -> list[str]:
+    """The recorded keys this node publishes: ``topics`` minus ``exclude`` and the lockstep's."""
+    from vmrt.recording.reader import matches_any
+
+    return sorted(k for k in rec.keys() if matches_any(params.topics, k)
+                  and not (params.exclude and matches_any(params.exclude, k)) and k not in params.lockstep)
+
+
 def provided_keys(params: ReplayParams) -> list[str]:
     """The key suffixes this node will publish (for config validation)."""
-    from vmrt.recording.reader import Recording, matches_any
+    from vmrt.recording.reader import Recording
 
-    rec = Recording(params.path)
-    keys = [k for k in rec.keys() if matches_any(params.topics, k)
-            and not (params.exclude and matches_any(params.exclude, k)) and k not in params.lockstep]
-    return sorted(set(keys) | {"clock"})
+    return sorted(set(replayed_keys(Recording(params.path), params)) | {"clock"})
 
 
 @plugin(name="replay", params=ReplayParams, provides=provided_keys, clock=True)
@@ -167,31 +189,75 @@ def replay(node, params: ReplayParams):
 
     rec = Recording(params.path)
     stop = threading.Event()
-    publish, gate = node.publish_raw, None
+    keys = replayed_keys(rec, params)
+    publish, publishers = _declared(node, keys + ["clock"])
+    if params.latched:
+        publish = _settling(publish, set(params.latched), params.latched_settle_s, stop)
+    gate = None
     if params.lockstep:
-        gate = _gate(node, rec, params)
-        publish = gate.publisher(node.publish_raw, stop)
+        gate = _gate(node, rec, params, keys)
+        publish = gate.publisher(publish, stop)
+    rp = Replayer(publish, rec, namespace=node.namespace, rate=params.rate, loop=params.loop, start_s=params.start,
+                  topics=keys, stop=stop)
     _wait_nodes(node, params)
     if params.delay_s:
         time.sleep(params.delay_s)
-    rp = Replayer(publish, rec, namespace=node.namespace, rate=params.rate, loop=params.loop, start_s=params.start,
-                  topics=params.topics, exclude=params.exclude, stop=stop)
     th = threading.Thread(target=rp.run, name="vmrt-replay", daemon=True)
     th.start()
-    node.log.info("replaying %s (%d keys) at rate %g", params.path, len(set(rp.keys) - set(params.lockstep)),
-                  params.rate)
+    node.log.info("replaying %s (%d keys) at rate %g", params.path, len(rp.keys), params.rate)
     while th.is_alive():
         if node.stopping:
             stop.set()
         th.join(0.05)
-    published = sum(n for k, n in rp.stats.published.items() if gate is None or k not in gate.keys)
-    node.log.info("replayed %d messages in %.2f s%s", published, rp.stats.duration_s,
+    for p in publishers:
+        p.undeclare()
+    node.log.info("replayed %d messages in %.2f s%s", sum(rp.stats.published.values()), rp.stats.duration_s,
                   f"; {gate.waits} waited for the nodes' outputs, given up: {sum(gate.given_up.values())}"
                   if gate else "")
 
 
-def _gate(node, rec, params: ReplayParams) -> OutputGate:
-    """The lockstep of ``params`` on ``rec``, subscribed to the nodes' fresh outputs."""
+def _declared(node, suffixes: list[str]):
+    """(``publish(suffix, header, payload)``, its publishers): one publisher per key,
+    declared now, before the wait for the nodes, so that the first message of a key (the
+    first image, the one path) is not sent by a publisher declared a moment before it.
+    Congestion blocks the replay rather than dropping a message. Without a Zenoh session
+    (a test double): the node's own ``publish_raw``."""
+    session = getattr(node, "session", None)
+    if session is None:
+        return node.publish_raw, []
+    import zenoh
+
+    from vmrt import bus
+
+    pubs = {k: session.declare_publisher(bus.key(node.namespace, k), congestion_control=zenoh.CongestionControl.BLOCK)
+            for k in dict.fromkeys(suffixes)}
+
+    def publish(suffix: str, header: bytes, payload: bytes) -> None:
+        pubs[suffix].put(payload, attachment=header)
+
+    return publish, list(pubs.values())
+
+
+def _settling(publish, keys: set[str], settle_s: float, stop: threading.Event):
+    """``publish``, pausing ``settle_s`` after each message on ``keys``. A node with inputs
+    from two publishers (the path from this replay, features from perception) takes them
+    in the order they reach it, and on a loaded machine that order can differ by a few
+    milliseconds from the order they were sent in: measured, the path sent 4 ms before
+    the image whose features the servoing node had to follow it on arrived after those
+    features, once in four replays. A latched input is rare (one path per goal): it gets a
+    margin no scheduling delay eats."""
+
+    def settled(suffix: str, header: bytes, payload: bytes) -> None:
+        publish(suffix, header, payload)
+        if suffix in keys:
+            stop.wait(settle_s)
+
+    return settled
+
+
+def _gate(node, rec, params: ReplayParams, keys: list[str]) -> OutputGate:
+    """The lockstep of ``params`` on ``rec`` (replaying ``keys``), subscribed to the nodes'
+    fresh outputs."""
     from vmrt import codec
     from vmrt.errors import VmrtError
     from vmrt.recording.reader import matches_any
@@ -202,8 +268,8 @@ def _gate(node, rec, params: ReplayParams) -> OutputGate:
     if missing:
         raise VmrtError(f"replay: lockstep keys {missing} are not in {params.path}; name recorded keys that the "
                         "session's nodes publish")
-    on = [k for k, t in types.items() if k not in params.lockstep and matches_any(params.topics, k)
-          and (matches_any(params.lockstep_on, k) if params.lockstep_on is not None else t == "vmrt.Image")]
+    on = [k for k in keys if (matches_any(params.lockstep_on, k) if params.lockstep_on is not None
+                              else types[k] == "vmrt.Image")]
     if not on:
         raise VmrtError(f"replay: lockstep: no replayed key of {params.path} opens a period (lockstep_on: "
                         f"{params.lockstep_on or 'the images'}); name one with lockstep_on")
@@ -214,7 +280,7 @@ def _gate(node, rec, params: ReplayParams) -> OutputGate:
             recorded[r.suffix].append(r.publish_time)
         elif r.log_time >= t_start:  # the images the nodes will get
             periods.append(r.publish_time)
-    gate = OutputGate(periods, recorded, params.lockstep_timeout_s, node.log)
+    gate = OutputGate(periods, recorded, params.lockstep_timeout_s, node.log, on=set(on))
     for k in params.lockstep:
         def on_sample(s, k=k):
             try:
