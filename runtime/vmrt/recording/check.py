@@ -8,12 +8,14 @@
 3. Launch those nodes through :class:`vmrt.launcher.Launcher` (the code path of
    ``vmrt up``), in the namespace ``<namespace>-check`` so that a live session is not
    disturbed, together with a ``replay`` node and a recorder of the compared keys; the
-   replay waits until every node is alive, then publishes in *lockstep* with the compared
-   keys (:mod:`vmrt_plugins.replay`): a recorded message goes out only once the nodes have
-   produced as many outputs as the recording holds before it, so every input is handled
-   (no latest-only queue drops one) and interleaved with the nodes' outputs as when it was
-   recorded, at any ``rate`` (then an upper bound) and load; when it has finished, the
-   session is shut down.
+   replay waits until every node is alive, then publishes. With camera images replayed it
+   runs in *lockstep* with the compared keys (:mod:`vmrt_plugins.replay`): each image
+   opens a period at its stamp, and a message goes out only once the nodes have produced
+   the outputs the recording holds stamped before its period, so every image is handled
+   (no latest-only queue drops one) and the other inputs arrive between the same two
+   images as when recorded, at any ``rate`` (then an upper bound) and load; the nodes'
+   latched inputs (the path) are followed by a pause that lets them arrive first. When it
+   has finished, the session is shut down.
 4. Compare the fresh outputs with the recorded ones per key (:mod:`.compare`: paired in
    order, up to ``max_shift`` apart, since the original recorder may have joined after
    the first outputs), print the report; the exit status is 1 when anything differs.
@@ -49,6 +51,15 @@ def plan_check(cfg, registry, recorded: set[str], drop: list[str]) -> tuple[list
         compared |= {k for k in outs if k in recorded}
     replayed = sorted(recorded - compared)
     return kept, sorted(compared), replayed
+
+
+def latched_inputs(nodes, registry) -> set[str]:
+    """The keys ``nodes`` take as latched inputs (after remapping)."""
+    out = set()
+    for n in nodes:
+        spec = registry.get(n.plugin, where=f"nodes.{n.name}.plugin")
+        out |= {n.remap.get(p, i.key) for p, i in spec.inputs.items() if i.latched}
+    return out
 
 
 def start_gaps(rec, images: list[str], compared: list[str]) -> list[str]:
@@ -114,6 +125,9 @@ def run_check(file: Path, config: Path, *, rate: float = 1.0, drop: list[str] | 
                      "wait_for": [n.name for n in kept] + [RECORDER_NODE], "delay_s": 1.0}
     if paced:
         replay_params.update(lockstep=compared, lockstep_on=paced, lockstep_timeout_s=lockstep_timeout_s)
+    latched = latched_inputs(kept, reg) & set(replayed)  # the path: it must reach the nodes before the next image
+    if latched:
+        replay_params["latched"] = sorted(latched)
     data["nodes"] = [n.model_dump(mode="json") for n in kept] + [
         {"name": "replay", "plugin": "replay", "restart": "never", "params": replay_params},
         {"name": RECORDER_NODE, "plugin": "recorder", "restart": "never",

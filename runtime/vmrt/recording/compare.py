@@ -27,7 +27,9 @@ import numpy as np
 
 from vmrt.messages import Message
 
-DEFAULT_IGNORE = ("stamp", "seq")
+#: never compared by default: the session clock and counters, and the wall time a node spent
+#: on a message (``compute_ms``: how long, not what; it differs on every run)
+DEFAULT_IGNORE = ("stamp", "seq", "compute_ms")
 _INDEX = re.compile(r"\[\d+\]")
 
 
