@@ -160,7 +160,8 @@ def test_forged_stamps_into_a_recorded_session(tmp_path):
 
 def test_a_recording_onto_a_full_disk_fails_cleanly():
     """`vmrt up --record /dev/full`: the recorder says once, in one line, that it cannot
-    write, and exits 1 (the launcher shows it); no traceback; the rest of the session runs."""
+    write, and exits 1 (the launcher shows it, and exits 1); no traceback; the ticker is
+    not touched."""
     if not os.path.exists("/dev/full"):
         pytest.skip("no /dev/full on this machine")
     proc = subprocess.Popen([sys.executable, "-m", "vmrt", "up", str(ASSETS / "recorded.yaml"), "--no-table",
@@ -177,5 +178,6 @@ def test_a_recording_onto_a_full_disk_fails_cleanly():
     assert len(errors) == 1 and "recording /dev/full" in errors[0] and "recorder" in errors[0], out[-3000:]
     assert any("recorder ended, exit code 1" in ln for ln in lines), out[-3000:]
     assert "Traceback" not in out, out[-3000:]
+    assert proc.returncode == 1, out[-3000:]  # the session says so
     assert not any(ln.startswith("[vmrt] ticker") and ("failed" in ln or "exit code 1" in ln) for ln in lines), \
         out[-3000:]
