@@ -40,8 +40,8 @@ def _session_messages(rng, n=20):
                                                       position=[0.01 * i, 0.0, 0.3],
                                                       orientation=[0.0, 0.0, 0.0, 1.0], stamp=0.1 * i, seq=i)))
         out.append(("perception/features", m.Features(points=rng.random((5, 2)).astype(np.float32) * 64,
-                                                      ids=np.arange(5, dtype=np.int64), image_seq=i,
-                                                      stamp=0.1 * i, seq=i)))
+                                                      ids=np.arange(5, dtype=np.int64), tracked=np.ones(5, bool),
+                                                      image_seq=i, stamp=0.1 * i, seq=i)))
         out.append(("cmd/com_velocity", m.VelocityCommand(vx=0.1, vy=float("nan") if i == 3 else 0.0, wz=0.01 * i,
                                                           stamp=0.1 * i, seq=i)))
     out.append(("localization/request", m.LocalizeRequest(target=3, image=_image(99, rng, 8, 8), stamp=2.0, seq=0)))

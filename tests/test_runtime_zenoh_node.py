@@ -83,11 +83,10 @@ def test_wrong_type_and_garbage_are_counted_not_delivered(session):
         session.put(key, b"\x00" * 10)  # no header at all
         session.put(key, b"", attachment=codec.encode(m.Image.from_array(np.zeros((4, 4, 3), np.uint8)))[0])
         assert _wait(lambda: node.decode_errors.get(key, 0) == 2 and node.received.get("camera/top/image") == 1)
-        events = node.poll()
-        # the header-only image decodes but its (empty) pixels are not an image: array() says so
-        assert len(events) == 1 and events[0].value.data == b""
-        with pytest.raises(Exception, match="do not hold"):
-            events[0].value.array()
+        # the header-only image has the input's type and is queued, but it has no pixels: refused
+        # when the loop takes it and checks its blob, before any copy, and counted
+        assert node.poll() == []
+        assert node.decode_errors[key] == 3
     finally:
         node.close()
 
