@@ -18,6 +18,11 @@ and keep the track ids; a point that cannot be described is left out of the mess
 With ``tracking: false`` corners are detected in every frame, with fresh ids, ``tracked``
 all False. The defaults come from ``tools/bench_perception.py``.
 
+An image whose ``D`` holds distortion coefficients is tracked and described as it is (in its
+own pixels), and the points published are undistorted to the pinhole of its ``K``
+(:func:`vmrt.memory.build.undistort_points`, the function the memory builder applies to the
+key images of a distorted camera): the vision core downstream works on pinhole points.
+
 A bad image (unknown encoding, empty, fewer bytes than its size says, too small) is
 skipped and logged once per kind; no input stops the node. Ports and parameters:
 docs/vision.md, "The perception plugin".
@@ -129,6 +134,7 @@ class Perception:
 
     def process(self, img: m.Image) -> m.Features | None:
         import cv2
+        import numpy as np
 
         from vmrt.errors import VmrtError
 
@@ -146,10 +152,15 @@ class Perception:
             return None
         if len(idx) < tracks.count:  # undescribable points stay out of the message
             tracks = tracks.subset(idx)
+        pts = tracks.pts
+        if any(img.D):  # the vision core's points are pinhole points
+            from vmrt.memory.build import undistort_points
+
+            pts = undistort_points(pts, np.asarray(img.K, float).reshape(3, 3), img.D).astype(np.float32)
         t3 = time.perf_counter()
         msg = m.Features(stamp=img.stamp, frame_id=img.frame_id, image_seq=img.seq, method=self.params.method,
                          width=img.width, height=img.height, K=[float(k) for k in img.K],
-                         points=tracks.pts, ids=tracks.ids, tracked=tracks.status, descriptors=desc)
+                         points=pts, ids=tracks.ids, tracked=tracks.status, descriptors=desc)
         t4 = time.perf_counter()
         tm = self.tracker.timings_ms
         self.timings_ms = {"gray": 1e3 * (t1 - t0), "track": tm["track"], "detect": tm["detect"],

@@ -14,6 +14,9 @@ outside the world are refused; a velocity beyond ``vmrt_sim.runner.BASE_VELOCITY
 and a target outside its joint's range are saturated; each counted in the node status
 (``rejected``) and logged once (see :mod:`vmrt_sim.runner`).
 
+The camera model (``params.camera``: noise, blur, exposure, distortion; docs/sim.md) runs
+inside the simulation; with distortion the images carry its coefficients in ``D``.
+
 The loop lives in :mod:`vmrt_sim.runner`; this module only wires it to the node.
 """
 
@@ -36,7 +39,7 @@ from vmrt_sim.params import SimParams
                             doc="camera_lockstep: which image the vision loop has handled"),
     },
     outputs={
-        "image": Output("camera/top/image", m.Image, doc="top camera, RGB, with intrinsics"),
+        "image": Output("camera/top/image", m.Image, doc="top camera, RGB, with intrinsics (and D)"),
         "joint_states": Output("joint_states", m.JointState),
         "camera_pose": Output("ground_truth/camera_pose", m.Pose, doc="optical frame in world"),
         "torso_pose": Output("ground_truth/torso_pose", m.Pose, doc="torso in world"),
@@ -49,8 +52,20 @@ def run(node, params: SimParams) -> None:
     """MuJoCo Nao simulator: camera, joint states, ground-truth poses, clock."""
     from vmrt_sim.runner import SimRunner  # heavy (mujoco): only when the node runs
 
-    runner = SimRunner(params, publish=node.send, log=node.log, reject=node.reject,
+    D: list[float] = []
+
+    def send(name: str, msg) -> None:
+        if name == "image" and D:
+            msg.D = D  # the distortion of the camera model, for perception to remove
+        node.send(name, msg)
+
+    runner = SimRunner(params, publish=send, log=node.log, reject=node.reject,
                        clock=lambda t: node.publish_clock(t, runner.realtime_factor()))
+    D[:] = runner.sim.camera_distortion()
+    if params.camera is not None and params.camera.active:
+        c = params.camera
+        node.log.info("sim: camera model: %s", ", ".join(k for k in ("noise", "blur", "exposure", "distortion")
+                                                         if getattr(c, k).enabled))
     handlers = {"joint_targets": runner.on_joint_targets, "base_velocity": runner.on_base_velocity,
                 "camera_ack": runner.on_camera_ack}
 

@@ -12,6 +12,12 @@ Frames: world (x, y on the floor, z up); torso = the ``torso`` body; camera =
 ``CameraTop_optical_frame`` (z forward, x right of the image, y down). Images are RGB
 uint8 (H, W, 3), row 0 at the top; intrinsics ``K`` follow the OpenCV convention (pixel
 centres at integer coordinates, so cx = (W - 1) / 2).
+
+Camera model (``camera``, :class:`vmrt_sim.params.CameraParams`; None = an ideal pinhole):
+every image goes through :class:`vmrt_sim.camera.CameraModel`. With blur, an image is the
+mean of renders at the camera poses of its exposure [t - T, t]: ``render_camera`` takes them
+from the simulation's own recent states (kept for the longest exposure), ``render_at`` from
+the body twist and gait phase it is given.
 """
 
 from __future__ import annotations
@@ -29,8 +35,9 @@ import numpy as np  # noqa: E402
 from vmrt.errors import VmrtError  # noqa: E402
 from vmrt.transforms import quat_from_matrix, rot_xyz, wrap_angle, yaw_of  # noqa: E402
 
+from .camera import CameraModel, blur_sample_count, exposure_offsets, image_motion_px  # noqa: E402
 from .model import JOINT_NAMES, STAND_POSTURE  # noqa: E402
-from .params import SimParams  # noqa: E402
+from .params import CameraParams, SimParams  # noqa: E402
 from .worlds import World, build_world  # noqa: E402
 
 _P = SimParams()  # the library's defaults are the sim node's
@@ -90,7 +97,7 @@ class Simulation:
     def __init__(self, world: World | str = _P.world, mode: str = _P.mode, width: int = _P.width,
                  height: int = _P.height, seed: int = _P.seed, sway: Sway | bool = _P.sway,
                  fall_height: float = _P.fall_height, fall_tilt: float = _P.fall_tilt,
-                 start: tuple[float, float, float] | None = None) -> None:
+                 start: tuple[float, float, float] | None = None, camera: CameraParams | None = _P.camera) -> None:
         if mode not in MODES:
             raise VmrtError(f"Simulation: unknown mode {mode!r} (known: {', '.join(MODES)})")
         if width <= 0 or height <= 0:
@@ -122,7 +129,19 @@ class Simulation:
         self._torso = m.body("torso").id
         self._z_stand = float(m.key_qpos[self._key_home][2])
         self._stand = np.array([STAND_POSTURE[n] for n in JOINT_NAMES])
-        self._renderer: mujoco.Renderer | None = None
+        self._renderers: dict[tuple[int, int], mujoco.Renderer] = {}
+        self._fovy = float(m.cam_fovy[self._cam_id])
+        self.camera: CameraModel | None = None
+        if camera is not None and camera.active:
+            self.camera = CameraModel(camera, self.camera_intrinsics(), (self.width, self.height), seed=seed)
+            rw, rh = self.camera.render_size
+            m.vis.global_.offwidth = max(m.vis.global_.offwidth, rw)
+            m.vis.global_.offheight = max(m.vis.global_.offheight, rh)
+        #: blur of the last image: (image motion over the exposure px, renders averaged)
+        self.last_blur: tuple[float, int] = (0.0, 1)
+        # blur: (time, qpos) of the recent states, long enough for the longest exposure
+        self._history: list[tuple[float, np.ndarray]] | None = (
+            [] if self.camera is not None and camera.blur.enabled else None)
         self._scene_opt = mujoco.MjvOption()
         for g in (2, 3, 4):  # robot visuals, robot collision shapes, sites: not in the head camera
             self._scene_opt.geomgroup[g] = 0
@@ -151,6 +170,8 @@ class Simulation:
         self._dirty = True
         mujoco.mj_forward(m, d)
         self._dirty = False
+        if self._history is not None:
+            self._history[:] = [(0.0, d.qpos.copy())]
 
     @property
     def time(self) -> float:
@@ -207,6 +228,7 @@ class Simulation:
                 self._dt_acc -= n * m.opt.timestep
                 self._dirty = True  # mj_step leaves positions of the pre-step state in xpos
             self._time += dt
+            self._record()
             return
         vx, vy, wz = self._cmd
         self._base = integrate_body_twist(*self._base, vx, vy, wz, dt)
@@ -219,6 +241,34 @@ class Simulation:
         self._time += dt
         d.time = self._time
         self._dirty = True
+        self._record()
+
+    def _record(self) -> None:
+        """Blur: keep this state's qpos for the exposures of the next images."""
+        if self._history is None:
+            return
+        self._sync()
+        h = self._history
+        h.append((self._time, self.data.qpos.copy()))
+        keep = self._time - self.camera.params.exposure.max_time_s - 0.05
+        while len(h) > 2 and h[1][0] < keep:
+            h.pop(0)
+
+    def _qpos_at(self, t: float) -> np.ndarray:
+        """Blur: the recorded qpos at time t (linear between records, the base quaternion
+        normalized; clamped to the oldest and newest record)."""
+        h = self._history
+        if t <= h[0][0]:
+            return h[0][1].copy()
+        for (t0, q0), (t1, q1) in zip(h[:-1], h[1:]):
+            if t <= t1:
+                a = (t - t0) / (t1 - t0) if t1 > t0 else 1.0
+                q = (1 - a) * q0 + a * q1
+                if float(q0[3:7] @ q1[3:7]) < 0:  # the same rotation, opposite sign: blend the near one
+                    q[3:7] = (1 - a) * q0[3:7] - a * q1[3:7]
+                q[3:7] /= np.linalg.norm(q[3:7])
+                return q
+        return h[-1][1].copy()
 
     def _pose_robot(self, x: float, y: float, yaw: float, phase: float, gain: float) -> None:
         """Kinematic mode: write base pose (with sway) and joint positions into qpos."""
@@ -302,71 +352,172 @@ class Simulation:
     # ------------------------------------------------------------------ rendering
     @property
     def renderer(self) -> mujoco.Renderer:
-        if self._renderer is None:
-            import importlib
+        """The offscreen renderer of the image size."""
+        return self._renderer_of(self.width, self.height)
 
-            try:
-                gl_context = importlib.import_module("mujoco.rendering.classic.gl_context")
-            except ImportError:  # older mujoco
-                from mujoco import gl_context
+    def _renderer_of(self, width: int, height: int) -> mujoco.Renderer:
+        r = self._renderers.get((width, height))
+        if r is not None:
+            return r
+        import importlib
+
+        try:
+            gl_context = importlib.import_module("mujoco.rendering.classic.gl_context")
+        except ImportError:  # older mujoco
+            from mujoco import gl_context
+        backend = gl_context.GLContext.__module__
+        if backend.endswith("glfw") and not os.environ.get("DISPLAY") and os.environ.get("MUJOCO_GL") == "egl":
+            # mujoco was imported before vmrt_sim set MUJOCO_GL: pick the backend again
+            importlib.reload(gl_context)
             backend = gl_context.GLContext.__module__
-            if backend.endswith("glfw") and not os.environ.get("DISPLAY") and os.environ.get("MUJOCO_GL") == "egl":
-                # mujoco was imported before vmrt_sim set MUJOCO_GL: pick the backend again
-                importlib.reload(gl_context)
-                backend = gl_context.GLContext.__module__
-            if backend.endswith("glfw") and not os.environ.get("DISPLAY"):
-                raise VmrtError(
-                    "MuJoCo chose GLFW rendering but there is no display: mujoco was imported before "
-                    "MUJOCO_GL=egl was set; import vmrt_sim before mujoco or export MUJOCO_GL=egl"
-                )
-            try:
-                self._renderer = mujoco.Renderer(self.model, self.height, self.width)
-            except Exception as e:  # noqa: BLE001 - GL setup errors come in many types
-                raise VmrtError(
-                    f"cannot create an offscreen renderer ({e}); is MUJOCO_GL={os.environ.get('MUJOCO_GL')} "
-                    "usable here? (EGL needs libEGL/Mesa; try MUJOCO_GL=osmesa)"
-                ) from None
-        return self._renderer
+        if backend.endswith("glfw") and not os.environ.get("DISPLAY"):
+            raise VmrtError(
+                "MuJoCo chose GLFW rendering but there is no display: mujoco was imported before "
+                "MUJOCO_GL=egl was set; import vmrt_sim before mujoco or export MUJOCO_GL=egl"
+            )
+        try:
+            r = mujoco.Renderer(self.model, height, width)
+        except Exception as e:  # noqa: BLE001 - GL setup errors come in many types
+            raise VmrtError(
+                f"cannot create an offscreen renderer ({e}); is MUJOCO_GL={os.environ.get('MUJOCO_GL')} "
+                "usable here? (EGL needs libEGL/Mesa; try MUJOCO_GL=osmesa)"
+            ) from None
+        self._renderers[(width, height)] = r
+        return r
+
+    def _render_now(self) -> np.ndarray:
+        """One render from the current kinematics: the image size, or the camera model's wider
+        render (the same focal length, a margin on every side) when it distorts."""
+        if self.camera is None or self.camera.margin == 0:
+            r = self.renderer
+            r.update_scene(self.data, camera=self._cam_id, scene_option=self._scene_opt)
+            return r.render()
+        w, h = self.camera.render_size
+        f = self.camera_intrinsics()[1, 1]
+        m = self.model
+        m.cam_fovy[self._cam_id] = math.degrees(2 * math.atan(0.5 * h / f))
+        try:
+            r = self._renderer_of(w, h)
+            r.update_scene(self.data, camera=self._cam_id, scene_option=self._scene_opt)
+            return r.render()
+        finally:
+            m.cam_fovy[self._cam_id] = self._fovy
+
+    def _render_exposure(self, qposes: Sequence[np.ndarray]) -> np.ndarray:
+        """The mean render over the robot configurations ``qposes`` (the state is restored)."""
+        d = self.data
+        if len(qposes) == 1:
+            saved = d.qpos.copy()
+            d.qpos[:] = qposes[0]
+            mujoco.mj_kinematics(self.model, d)
+            mujoco.mj_camlight(self.model, d)
+            img = self._render_now()
+        else:
+            saved = d.qpos.copy()
+            acc = None
+            for q in qposes:
+                d.qpos[:] = q
+                mujoco.mj_kinematics(self.model, d)
+                mujoco.mj_camlight(self.model, d)
+                r = self._render_now()
+                acc = r.astype(np.float32) if acc is None else acc + r
+            img = acc / np.float32(len(qposes))
+        d.qpos[:] = saved
+        mujoco.mj_kinematics(self.model, d)
+        mujoco.mj_camlight(self.model, d)
+        return img
+
+    def _camera_T_of(self, qpos: np.ndarray) -> np.ndarray:
+        d = self.data
+        saved = d.qpos.copy()
+        d.qpos[:] = qpos
+        mujoco.mj_kinematics(self.model, d)
+        T = np.eye(4)
+        T[:3, :3] = d.site_xmat[self._cam_site].reshape(3, 3)
+        T[:3, 3] = d.site_xpos[self._cam_site]
+        d.qpos[:] = saved
+        mujoco.mj_kinematics(self.model, d)
+        return T
+
+    def _exposure_qposes(self, qpos_at) -> list[np.ndarray]:
+        """The configurations to render for one image: ``qpos_at(tau)`` at the offsets tau (s,
+        <= 0) spread over the exposure, as many as the image motion needs (one without blur)."""
+        cam = self.camera
+        if cam is None or not cam.params.blur.enabled:
+            return [qpos_at(0.0)]
+        T_exp = cam.exposure_time
+        q0, q1 = qpos_at(-T_exp), qpos_at(0.0)
+        motion = image_motion_px(self._camera_T_of(q1), self._camera_T_of(q0), self.camera_intrinsics(),
+                                 (self.width, self.height))
+        n = blur_sample_count(motion, cam.params.blur.step_px, cam.params.blur.max_samples)
+        self.last_blur = (motion, n)
+        if n == 1:
+            return [q1]
+        return [qpos_at(float(tau)) for tau in exposure_offsets(T_exp, n)]
+
+    def camera_distortion(self) -> list[float]:
+        """The images' distortion coefficients (plumb_bob k1 k2 p1 p2 k3); empty = none."""
+        return [] if self.camera is None else self.camera.D
 
     def render_camera(self) -> np.ndarray:
-        """The top camera image now: (H, W, 3) uint8 RGB."""
+        """The top camera image now: (H, W, 3) uint8 RGB (through the camera model, if any:
+        with blur, the exposure ends now)."""
         self._sync()
-        r = self.renderer
-        r.update_scene(self.data, camera=self._cam_id, scene_option=self._scene_opt)
-        return r.render()
+        if self.camera is None:
+            r = self.renderer
+            r.update_scene(self.data, camera=self._cam_id, scene_option=self._scene_opt)
+            return r.render()
+        now = self._time
+        qposes = self._exposure_qposes(lambda tau: self._qpos_at(now + tau) if self._history else self.data.qpos.copy())
+        return self.camera.finish(self._render_exposure(qposes))
 
     def render_at(self, x: float, y: float, yaw: float, joints: Mapping[str, float] | None = None,
-                  sway_phase: float | None = None) -> tuple[np.ndarray, np.ndarray]:
+                  sway_phase: float | None = None,
+                  velocity: tuple[float, float, float] | None = None) -> tuple[np.ndarray, np.ndarray]:
         """Render from a standing robot at base pose (x, y, yaw); returns (image, T_world_camera).
 
         ``joints`` overrides head/arm positions; ``sway_phase`` (rad) adds the gait sway at
-        that phase. The simulation state is left unchanged.
+        that phase. With a camera model the image goes through it; with blur, the exposure
+        ends at this pose and before it the robot walked with the body twist ``velocity``
+        (vx, vy, wz; default still) and, with ``sway_phase``, swayed at the gait's rate. The
+        simulation state is left unchanged.
         """
         d = self.data
         saved_q, saved_v = d.qpos.copy(), d.qvel.copy()
-        saved_targets = self._targets
+        saved_targets, was_dirty = self._targets, self._dirty
+        vx, vy, wz = velocity if velocity is not None else (0.0, 0.0, 0.0)
+        gain = 0.0 if sway_phase is None else 1.0
+
+        def qpos_at(tau: float) -> np.ndarray:
+            bx, by, byaw = integrate_body_twist(float(x), float(y), float(yaw), vx, vy, wz, tau) if tau else (
+                float(x), float(y), float(yaw))
+            phase = (sway_phase or 0.0) + math.pi * tau / self.sway.step_period
+            self._pose_robot(bx, by, byaw, phase, gain)
+            return d.qpos.copy()
+
         try:
             if joints:
                 self.set_joint_targets(joints)
-            self._pose_robot(float(x), float(y), float(yaw), sway_phase or 0.0, 0.0 if sway_phase is None else 1.0)
+            q_end = qpos_at(0.0)
+            qposes = self._exposure_qposes(qpos_at) if self.camera is not None else [q_end]
+            d.qpos[:] = q_end
             mujoco.mj_kinematics(self.model, d)
-            mujoco.mj_camlight(self.model, d)
             self._dirty = False
             T = self.T_world_camera()
-            r = self.renderer
-            r.update_scene(d, camera=self._cam_id, scene_option=self._scene_opt)
-            img = r.render()
+            img = self._render_exposure(qposes)
+            if self.camera is not None:
+                img = self.camera.finish(img)
         finally:
-            self._targets = saved_targets
+            self._targets, self._dirty = saved_targets, was_dirty
             d.qpos[:], d.qvel[:] = saved_q, saved_v
             mujoco.mj_kinematics(self.model, d)
             mujoco.mj_camlight(self.model, d)
         return img, T
 
     def close(self) -> None:
-        if self._renderer is not None:
-            self._renderer.close()
-            self._renderer = None
+        for r in self._renderers.values():
+            r.close()
+        self._renderers.clear()
 
     def __enter__(self) -> Simulation:
         return self

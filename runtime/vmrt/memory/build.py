@@ -3,7 +3,8 @@
 Input: teach frames in capture order, each with an image, the intrinsics K, a stamp, the
 branch it was taught on and optionally a ground-truth pose (kept for evaluation only).
 Any object with attributes ``stamp, image, K, branch`` (and optionally
-``T_world_camera``) works: ``vmrt_sim.teach.TeachFrame``, or :class:`Frame` from
+``T_world_camera``, and ``D``: the image's distortion, whose keypoints are then undistorted with
+:func:`undistort_points`, as perception's points are) works: ``vmrt_sim.teach.TeachFrame``, or :class:`Frame` from
 :func:`frames_from_folder`. A frame with a non-None ``features`` attribute is used as is
 (no extraction; ``image`` may then be None).
 
@@ -29,7 +30,7 @@ from __future__ import annotations
 import re
 import time
 from collections.abc import Callable, Iterable, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +51,22 @@ class Frame:
     K: np.ndarray
     branch: str = "main"
     T_world_camera: np.ndarray | None = None
+    D: tuple[float, ...] = ()  # distortion (plumb_bob k1 k2 p1 p2 k3) of ``image``; empty = none
+
+
+def undistort_points(points: np.ndarray, K: np.ndarray, D: Sequence[float]) -> np.ndarray:
+    """Distorted pixels -> the pinhole pixels of ``K`` ((N, 2) float64), for OpenCV's plumb_bob
+    ``D`` = (k1, k2, p1, p2, k3) (empty or zeros: unchanged). The vision core works on pinhole
+    points: the key images' keypoints (frames with a ``D``) and perception's points both go
+    through this one function, so they agree."""
+    import cv2
+
+    P = np.asarray(points, np.float64).reshape(-1, 2)
+    if len(P) == 0 or not any(D):
+        return P.copy()
+    K = np.asarray(K, np.float64).reshape(3, 3)
+    crit = (cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 50, 1e-8)  # to convergence (px), not 5 steps
+    return cv2.undistortPoints(P.reshape(-1, 1, 2), K, np.asarray(D, np.float64), P=K, criteria=crit).reshape(-1, 2)
 
 
 @dataclass(frozen=True)
@@ -141,6 +158,9 @@ def build_memory(frames: Sequence[Any], params: BuildParams | None = None, *,
     def features_of(f: Any) -> Any:
         nonlocal done
         out = f.features if getattr(f, "features", None) is not None else extractor.extract(np.asarray(f.image))
+        D = getattr(f, "D", None)
+        if getattr(f, "features", None) is None and D is not None and np.any(np.asarray(D, float)):
+            out = replace(out, keypoints=undistort_points(out.keypoints, f.K, D).astype(np.float32))
         done += 1
         if progress is not None:
             progress(done, len(frames))
