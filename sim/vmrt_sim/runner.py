@@ -79,7 +79,7 @@ class SimRunner:
         self.clock = clock
         self.log = log or logging.getLogger("vmrt_sim")
         self.reject = reject or _log_once(self.log)
-        self.sim = Simulation(params.world, mode=params.mode, width=params.width,
+        self.sim = Simulation(params.world, mode=params.mode, camera=params.camera, width=params.width,
                               height=params.height, seed=params.seed, sway=Sway(enabled=params.sway),
                               fall_height=params.fall_height, fall_tilt=params.fall_tilt, start=params.start)
         self.K = self.sim.camera_intrinsics()
