@@ -7,6 +7,7 @@
 | ``vmrt.cli.memory`` | ``memory build|info|plot``, ``localize``, ``plan`` |
 | ``vmrt.cli.bag`` | ``record``, ``replay``, ``bag info|recover`` |
 | ``vmrt.cli.mission`` | ``goto`` |
+| ``vmrt.cli.experiment`` | ``experiment`` |
 
 Exit status: 0 success; 1 the session or a command failed at run time (a node gave up, a
 service did not answer); 2 a user mistake (bad config, bad argument, unreadable file,
@@ -20,7 +21,7 @@ import sys
 import typer
 from rich.text import Text
 
-from vmrt.cli import bag, bus_tools, memory, mission, session
+from vmrt.cli import bag, bus_tools, experiment, memory, mission, session
 from vmrt.cli.common import err
 from vmrt.errors import VmrtError
 
@@ -36,6 +37,7 @@ for _module, _names in ((session, ("up", "check", "schema", "plugins")),
                         (bus_tools, ("echo", "hz", "topics", "router")),
                         (memory, ("localize", "plan")),
                         (mission, ("goto",)),
+                        (experiment, ("experiment",)),
                         (bag, ("record", "replay"))):
     for _name in _names:
         app.command(_name)(getattr(_module, _name))
