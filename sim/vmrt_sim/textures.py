@@ -241,3 +241,86 @@ def png_bytes(img: np.ndarray) -> bytes:
     if not ok:  # pragma: no cover
         raise RuntimeError("PNG encoding failed")
     return buf.tobytes()
+
+
+# ---------------------------------------------------------------------------- the plain appearance
+#: office paints, door leaves, skirting boards, furniture surfaces, floors (RGB)
+PAINTS = ((232, 228, 218), (214, 214, 208), (226, 213, 190), (200, 212, 221), (206, 219, 200), (236, 226, 198))
+DOOR_COLOURS = ((150, 108, 72), (118, 84, 58), (188, 188, 182), (92, 110, 138))
+FRAME_COLOURS = ((236, 236, 230), (84, 84, 84), (170, 130, 90))
+SKIRTING_COLOURS = ((62, 56, 50), (236, 236, 230), (122, 92, 62))
+FURNITURE_COLOURS = ((202, 202, 196), (142, 106, 70), (92, 96, 102), (172, 176, 182), (62, 72, 92), (150, 40, 40))
+FLOOR_COLOURS = ((150, 150, 144), (112, 96, 80), (170, 160, 140), (96, 106, 116))
+#: scikit-image's bundled sample photographs (no download), the posters of the plain appearance
+PHOTOS = ("astronaut", "chelsea", "coffee", "rocket", "hubble_deep_field", "immunohistochemistry", "camera",
+          "moon", "coins", "page")
+
+
+def plain_floor(rng: Rng, colour: tuple[int, int, int], w: int = 512, h: int = 512) -> np.ndarray:
+    """Linoleum or carpet: one colour, mottled by a few DN at two scales (few corners)."""
+    acc = np.zeros((h, w), np.float32)
+    for s, a in ((8, 5.0), (64, 2.5)):
+        acc += a * cv2.resize(rng.standard_normal((s, s)).astype(np.float32), (w, h), interpolation=cv2.INTER_CUBIC)
+    img = np.asarray(colour, np.float32)[None, None, :] + acc[..., None]
+    return np.clip(img, 0, 255).astype(np.uint8)
+
+
+def photo(name: str, max_side: int = 512) -> np.ndarray:
+    """One of scikit-image's bundled sample photographs (``PHOTOS``) as RGB uint8, the long side
+    at most ``max_side`` px."""
+    try:
+        import skimage.data
+    except ImportError:  # pragma: no cover - a dependency of the plain worlds
+        from vmrt.errors import VmrtError
+
+        raise VmrtError("the plain worlds' posters are scikit-image's sample photographs: "
+                        "pip install scikit-image") from None
+    img = np.asarray(getattr(skimage.data, name)())
+    if img.dtype == bool:
+        img = img.astype(np.uint8) * 255
+    if img.ndim == 2:
+        img = np.repeat(img[..., None], 3, axis=2)
+    img = np.ascontiguousarray(img[..., :3]).astype(np.uint8)
+    s = max_side / max(img.shape[:2])
+    if s < 1:
+        img = cv2.resize(img, (round(img.shape[1] * s), round(img.shape[0] * s)), interpolation=cv2.INTER_AREA)
+    return img
+
+
+def notice_board(rng: Rng, w: int = 512, h: int = 360) -> np.ndarray:
+    """A cork board with a few pinned sheets of printed text."""
+    img = np.empty((h, w, 3), np.uint8)
+    img[:] = (176, 138, 96)
+    grain = cv2.resize(rng.standard_normal((h // 6, w // 6)).astype(np.float32), (w, h))
+    img = np.clip(img.astype(np.float32) + 6 * grain[..., None], 0, 255).astype(np.uint8)
+    for _ in range(int(rng.integers(4, 8))):
+        sw, sh = int(rng.uniform(0.16, 0.28) * w), int(rng.uniform(0.25, 0.42) * h)
+        x0, y0 = int(rng.uniform(0.03, 0.97) * w - sw / 2), int(rng.uniform(0.05, 0.95) * h - sh / 2)
+        paper = (246, 246, 240) if rng.random() < 0.7 else _color(rng, light=True)
+        cv2.rectangle(img, (x0, y0), (x0 + sw, y0 + sh), paper, -1)
+        for y in range(y0 + 10, y0 + sh - 8, 9):
+            x = x0 + 8
+            while x < x0 + sw - 14:
+                wl = int(rng.integers(6, 24))
+                cv2.rectangle(img, (x, y), (min(x + wl, x0 + sw - 8), y + 3), (60, 60, 60), -1)
+                x += wl + int(rng.integers(4, 8))
+        cv2.circle(img, (x0 + sw // 2, y0 + 5), 4, _color(rng), -1)
+    cv2.rectangle(img, (0, 0), (w - 1, h - 1), (120, 100, 80), 10)
+    return img
+
+
+def door_sign(number: int, w: int = 256, h: int = 128) -> np.ndarray:
+    """A room-number plate."""
+    img = np.full((h, w, 3), 236, np.uint8)
+    cv2.rectangle(img, (0, 0), (w - 1, h - 1), (60, 60, 60), 6)
+    cv2.putText(img, f"{number:03d}", (28, 96), cv2.FONT_HERSHEY_SIMPLEX, 2.6, (40, 40, 40), 7)
+    return img
+
+
+def radiator(w: int = 512, h: int = 256) -> np.ndarray:
+    """A panel radiator: white, with vertical fins."""
+    img = np.full((h, w, 3), 232, np.uint8)
+    for x in range(0, w, 16):
+        img[:, x:x + 5] = 200
+    img[:14], img[-14:] = 214, 214
+    return img

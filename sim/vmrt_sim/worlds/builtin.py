@@ -1,12 +1,16 @@
-"""The three built-in indoor worlds (about 10 m x 10 m), after the paper's "corridors,
-uncluttered or cluttered environments"."""
+"""The built-in indoor worlds (about 10 m x 10 m), after the paper's "corridors, uncluttered or
+cluttered environments": three textured ones (corridor, open_room, cluttered_room), and an office
+floor in both appearances (``office`` textured, ``plain_office`` plain) with the corridor in the
+plain appearance (``plain_corridor``): painted walls, identical doors, a few photographs, lamps
+on the ceiling."""
 
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 from ..routes import Route, RouteGraph
-from .spec import Block, Clutter, WorldSpec
+from .spec import Block, Clutter, Light, Lighting, WorldSpec
 
 
 def corridor() -> WorldSpec:
@@ -66,4 +70,43 @@ def cluttered_room() -> WorldSpec:
     )
 
 
-BUILTIN = {"corridor": corridor, "open_room": open_room, "cluttered_room": cluttered_room}
+def ceiling_lights(points, height: float = 2.5, intensity: float = 0.55) -> Lighting:
+    """Down-lights just under the ceiling at ``points`` (x, y), warm white, a dim headlight for
+    the room's indirect light: how the plain worlds are lit."""
+    lamps = tuple(Light(pos=(float(x), float(y), height - 0.05), colour=(1.0, 0.95, 0.86), intensity=intensity,
+                        cutoff=85.0, exponent=1.0, attenuation=(0.6, 0.0, 0.12)) for x, y in points)
+    return Lighting(headlight=(0.3, 0.12), lights=lamps)
+
+
+def plain_corridor() -> WorldSpec:
+    """The corridor, painted, with doors, a few photographs and six lamps."""
+    return replace(corridor(), name="plain_corridor", appearance="plain",
+                   lighting=ceiling_lights([(2.5, 1), (6.5, 1), (9, 3.5), (5, 5), (1, 7.5), (6, 9)]))
+
+
+def office(appearance: str = "textured") -> WorldSpec:
+    """An office floor: a 3 m wide corridor around a block of offices (doors on both sides
+    in the plain appearance), cabinets and benches along the walls."""
+    lamps = [(1.5, 1.5), (6.0, 1.5), (10.5, 1.5), (10.5, 6.0), (6.0, 8.5), (1.5, 8.5), (1.5, 5.0)]
+    return WorldSpec(
+        name="office" if appearance == "textured" else f"{appearance}_office",
+        size=(12.0, 10.0),
+        blocks=(Block(3.0, 3.0, 9.0, 7.0, 2.5),),
+        clutter=Clutter(count=6, keepout=1.1),
+        routes={
+            "one_turn": Route.waypoints([(1.5, 1.5), (10.5, 1.5), (10.5, 6.0)], "one_turn"),
+            "loop": Route.waypoints([(1.5, 1.5), (10.5, 1.5), (10.5, 8.5), (1.5, 8.5), (1.5, 3.0)], "loop"),
+            "south": Route.line((1.5, 1.5), 0.0, 9.0, "south"),
+        },
+        start=(1.5, 1.5, 0.0),
+        appearance=appearance,
+        lighting=ceiling_lights(lamps) if appearance == "plain" else Lighting(),
+    )
+
+
+def plain_office() -> WorldSpec:
+    return office("plain")
+
+
+BUILTIN = {"corridor": corridor, "open_room": open_room, "cluttered_room": cluttered_room, "office": office,
+           "plain_office": plain_office, "plain_corridor": plain_corridor}
