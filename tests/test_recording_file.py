@@ -203,6 +203,20 @@ def test_compare_reports_field_differences():
     assert d3.ok
 
 
+def test_compare_never_compares_a_message_s_wall_time_fields():
+    """``compute_ms`` says how long perception took, not what it found: it differs on every
+    run, so it is skipped even when ``ignore`` is given; a field of the same name on a
+    message that does not declare it wall time is compared."""
+    assert m.Features.WALL_TIME == ("compute_ms",) and m.Event.WALL_TIME == ()
+    a = {"k": [m.Features(method="orb", compute_ms=1.0)]}
+    b = {"k": [m.Features(method="orb", compute_ms=9.0)]}
+    (d,) = compare_streams(a, b, ignore=())
+    assert d.ok and d.differing == 0
+    (e,) = compare_streams({"k": [m.Event(kind="t", data={"compute_ms": 1.0})]},
+                           {"k": [m.Event(kind="t", data={"compute_ms": 9.0})]})
+    assert e.differing == 1
+
+
 def test_compare_aligns_streams_that_start_apart():
     """A recorder that joined late holds a window of the outputs: the shift pairs them."""
     ev = [m.Event(kind="tick", data={"n": n}) for n in range(30)]

@@ -79,11 +79,13 @@ def _sized(n: int, value: float = 0.0):
     return field(default_factory=lambda: [value] * n, metadata={META: Constraint(size=n)})
 
 
-def message(name: str, *, blob: str | None = None, version: int = 1):
+def message(name: str, *, blob: str | None = None, version: int = 1, wall_time: tuple[str, ...] = ()):
     """Class decorator: make ``cls`` a registered, keyword-only message dataclass.
 
     ``name`` is the schema name written on the wire and in recordings; ``blob`` names a
-    ``bytes`` field sent as the raw payload; ``version`` is bumped on incompatible change.
+    ``bytes`` field sent as the raw payload; ``version`` is bumped on incompatible change;
+    ``wall_time`` names fields that say how long something took, not what it gave (they
+    differ on every run: a regression check does not compare them).
     """
 
     def wrap(cls):
@@ -93,6 +95,7 @@ def message(name: str, *, blob: str | None = None, version: int = 1):
         dc.TYPE = name
         dc.VERSION = version
         dc.BLOB = blob
+        dc.WALL_TIME = tuple(wall_time)
         REGISTRY[name] = dc
         return dc
 
@@ -106,6 +109,7 @@ class Message:
     TYPE: ClassVar[str] = "vmrt.Message"
     VERSION: ClassVar[int] = 1
     BLOB: ClassVar[str | None] = None
+    WALL_TIME: ClassVar[tuple[str, ...]] = ()
     stamp: float = _bounded(0.0, -STAMP_LIMIT, STAMP_LIMIT)
     seq: int = _bounded(0, 0, SEQ_LIMIT)
 
@@ -367,7 +371,7 @@ class Twist(Message):
 # --------------------------------------------------------------------------- perception
 
 
-@message("vmrt.Features", version=2)  # 2: descriptors, tracked, image geometry
+@message("vmrt.Features", version=2, wall_time=("compute_ms",))  # 2: descriptors, tracked, image geometry
 class Features(Message):
     """The interest points of one camera frame (perception): positions, stable track ids,
     descriptors of ``method`` computed at those positions, and the image they came from.
@@ -399,7 +403,7 @@ class Features(Message):
         return None
 
 
-@message("vmrt.ServoState", version=2)  # 2: status, errors, image stamp, path
+@message("vmrt.ServoState", version=2, wall_time=("compute_ms",))  # 2: status, errors, image stamp, path
 class ServoState(Message):
     """Path-following state (Algorithm 3), one per servo iteration: the current key image
     and its index in the path, the error of eq. (8), h(t) of eq. (7), the law's error.

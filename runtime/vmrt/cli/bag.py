@@ -92,7 +92,8 @@ def replay(
     max_shift: int = typer.Option(5, "--max-shift", help="With --check: how many messages the two runs' "
                                                          "streams may start apart."),
     ignore: list[str] | None = typer.Option(None, "--ignore", help="With --check: fields not compared "
-                                                                       "(default stamp, seq)."),
+                                                                       "(default stamp, seq; a message's "
+                                                                       "wall-time fields never are)."),
     namespace: str | None = typer.Option(None, "--namespace", "-N", help="Publish under this namespace "
                                                                             "(default: the recorded one)."),
     connect: list[str] | None = ConnectOpt,

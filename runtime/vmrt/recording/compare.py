@@ -27,9 +27,10 @@ import numpy as np
 
 from vmrt.messages import Message
 
-#: never compared by default: the session clock and counters, and the wall time a node spent
-#: on a message (``compute_ms``: how long, not what; it differs on every run)
-DEFAULT_IGNORE = ("stamp", "seq", "compute_ms")
+#: never compared by default: the session clock and counters. A message's own
+#: ``WALL_TIME`` fields (how long a node spent, not what it gave: they differ on every run)
+#: are never compared either, whatever ``ignore`` says.
+DEFAULT_IGNORE = ("stamp", "seq")
 _INDEX = re.compile(r"\[\d+\]")
 
 
@@ -70,8 +71,9 @@ def diff_values(a: Any, b: Any, path: str, *, atol: float, rtol: float, ignore: 
         if type(a) is not type(b):
             out.append((path or "<type>", f"{a.TYPE} != {b.TYPE}"))
             return
+        wall = type(a).WALL_TIME
         for f in dataclasses.fields(a):
-            if f.name in ignore:
+            if f.name in ignore or f.name in wall:
                 continue
             diff_values(getattr(a, f.name), getattr(b, f.name), f"{path}.{f.name}" if path else f.name,
                         atol=atol, rtol=rtol, ignore=ignore, out=out, spread=spread)
