@@ -120,13 +120,13 @@ class ZenohSettings:
     """What a process needs to join the session (a plain, JSON-able record)."""
 
     mode: str = "peer"  # peer | client | router
-    listen: list[str] = field(default_factory=list)
+    listen: list[str] = field(default_factory=list)  # exactly these (see zenoh_config)
     connect: list[str] = field(default_factory=list)
-    config_file: str | None = None  # a Zenoh JSON5 config (TLS, auth); our keys override it
+    config_file: str | None = None  # a Zenoh JSON5 config (TLS, ACL, ...): what vmrt sets is in zenoh_config
     multicast_scouting: bool = False
     shared_memory: bool = True  # Zenoh's own default; False really turns it off
     #: Zenoh user/password authentication: {"user", "password", "dictionary_file"} (the
-    #: session's credentials, see :func:`new_credentials`), or None
+    #: session's credentials, see :func:`new_credentials` and :func:`outward_auth`), or None
     auth: dict | None = None
 
     def to_json(self) -> dict:
@@ -137,45 +137,137 @@ class ZenohSettings:
         return cls(**d)
 
 
-def zenoh_config(s: ZenohSettings):
-    """A ``zenoh.Config`` for these settings."""
+def load_config_file(path: str | Path):
+    """The Zenoh config in ``path`` (JSON5, JSON or YAML, as Zenoh reads it); a missing or
+    invalid file is a one-line VmrtError naming it."""
     import zenoh
 
-    if s.config_file:
-        path = Path(s.config_file)
-        if not path.is_file():
-            raise VmrtError(f"zenoh.config_file: {path} does not exist")
-        try:
-            conf = zenoh.Config.from_file(str(path))
-        except Exception as e:
-            raise VmrtError(f"zenoh.config_file: {path}: {e}") from None
-    else:
-        conf = zenoh.Config()
+    p = Path(path).expanduser()
+    if not p.is_file():
+        raise VmrtError(f"zenoh.config_file: {p} does not exist")
+    try:
+        return zenoh.Config.from_file(str(p))
+    except Exception as e:
+        raise VmrtError(f"zenoh.config_file: {p}: {str(e).splitlines()[0] if str(e) else type(e).__name__}") from None
+
+
+def _get(conf, key: str):
+    return json.loads(conf.get_json(key))
+
+
+def _endpoints(value, mode: str) -> list:
+    """Endpoints of a Zenoh ``listen``/``connect`` value: a list, or a list per mode."""
+    if isinstance(value, dict):
+        value = value.get(mode)
+    return list(value or [])
+
+
+def config_file_endpoints(path: str | Path | None, mode: str) -> tuple[list, list]:
+    """The (listen, connect) endpoints config file ``path`` gives for ``mode``; a list is
+    empty when the file gives none (Zenoh's built-in listen default, ``tcp/[::]:7447`` on
+    every interface, is not the file's). ``([], [])`` without a file."""
+    import zenoh
+
+    if not path:
+        return [], []
+    conf = load_config_file(path)
+    listen = _get(conf, "listen/endpoints")
+    listen = [] if listen == _get(zenoh.Config(), "listen/endpoints") else _endpoints(listen, mode)
+    return listen, _endpoints(_get(conf, "connect/endpoints"), mode)
+
+
+#: Zenoh's TLS files and the user/password dictionary: keys of a config file that name files
+CONFIG_FILE_PATHS = tuple(f"transport/link/tls/{k}" for k in (
+    "root_ca_certificate", "listen_private_key", "listen_certificate", "connect_private_key",
+    "connect_certificate")) + ("transport/auth/usrpwd/dictionary_file",)
+
+
+def config_file_problems(path: str | Path, *, vmrt_sets_auth: bool) -> list[str]:
+    """What is wrong with config file ``path`` for a session's processes, one line each:
+    unreadable by Zenoh, a file it names that does not exist (relative paths are Zenoh's:
+    from the working directory), or user/password settings where vmrt sets them
+    (``zenoh.auth: session`` or ``zenoh.credentials_file``, see :func:`zenoh_config`)."""
+    try:
+        conf = load_config_file(path)
+    except VmrtError as e:
+        return [str(e).removeprefix("zenoh.config_file: ")]
+    problems = []
+    for k in CONFIG_FILE_PATHS:
+        v = _get(conf, k)
+        if isinstance(v, str) and not Path(v).expanduser().is_file():
+            problems.append(f"{path}: {k}: no such file {v} (Zenoh reads it from {Path.cwd()})")
+    usrpwd = _get(conf, "transport/auth/usrpwd")
+    if vmrt_sets_auth and any(usrpwd.get(k) for k in ("user", "password", "dictionary_file")):
+        problems.append(f"{path}: transport/auth/usrpwd: vmrt sets it (zenoh.auth: session; a router's user and "
+                        "password: zenoh.credentials_file): remove it from the file, or set zenoh.auth: none")
+    return problems
+
+
+def zenoh_config(s: ZenohSettings):
+    """A ``zenoh.Config`` for these settings: the config file's (if any), with vmrt's keys.
+
+    What vmrt sets over the file, and only this (docs/runtime.md, "Several machines"):
+    ``mode``; ``listen/endpoints`` and ``connect/endpoints``: exactly ``s.listen`` and
+    ``s.connect`` (every process listens and connects where vmrt says; the launcher and `vmrt
+    router` add the file's own endpoints to theirs, see :func:`config_file_endpoints`);
+    ``scouting/multicast/enabled``: ``s.multicast_scouting`` (off); ``timestamping/enabled``:
+    on (latched outputs need it); ``transport/shared_memory/enabled``: off when
+    ``s.shared_memory`` is False, else the file's; ``transport/auth/usrpwd``: ``s.auth`` when
+    given, else the file's; ``scouting/gossip/autoconnect_strategy``: peers link to each
+    other from one side (``greater-zid``) unless the file says otherwise. TLS, access
+    control and everything else are the file's."""
+    import zenoh
+
+    conf = load_config_file(s.config_file) if s.config_file else zenoh.Config()
     conf.insert_json5("mode", json.dumps(s.mode))
     conf.insert_json5("scouting/multicast/enabled", json.dumps(s.multicast_scouting))
-    if s.listen or not s.config_file:
-        conf.insert_json5("listen/endpoints", json.dumps(s.listen))
-    if s.connect or not s.config_file:
-        conf.insert_json5("connect/endpoints", json.dumps(s.connect))
-    conf.insert_json5("transport/shared_memory/enabled", json.dumps(s.shared_memory))
+    conf.insert_json5("listen/endpoints", json.dumps(list(s.listen)))
+    conf.insert_json5("connect/endpoints", json.dumps(list(s.connect)))
+    if not s.shared_memory:
+        conf.insert_json5("transport/shared_memory/enabled", "false")
     # samples carry an HLC timestamp: latched outputs (Zenoh's advanced publisher cache) need it
     conf.insert_json5("timestamping/enabled", "true")
-    if s.auth:  # every link presents these credentials and accepts only those of the dictionary
+    if _get(conf, "scouting/gossip/autoconnect_strategy") is None:
+        # of two peers that learn of each other by gossip only one opens the link: with both
+        # opening at once ("always", Zenoh's default) 6 of 24 trials of four peers joining a
+        # hub left a pair unlinked for good, each missing the other's messages (peers do not
+        # relay for each other); with greater-zid none of 24 did
+        conf.insert_json5("scouting/gossip/autoconnect_strategy", json.dumps(
+            {"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
+    if s.auth:  # the links this process opens present user/password; those it accepts must match the dictionary
         conf.insert_json5("transport/auth/usrpwd", json.dumps(
             {"user": s.auth["user"], "password": s.auth["password"], "dictionary_file": s.auth["dictionary_file"]}))
     return conf
 
 
 def open_session(s: ZenohSettings):
-    """Open a Zenoh session; a bad endpoint or config is a one-line VmrtError."""
+    """Open a Zenoh session; a bad endpoint or config is a one-line VmrtError. With
+    ``RUST_LOG`` set (Zenoh's convention, e.g. ``RUST_LOG=warn``) Zenoh's own log goes to
+    stdout: why a link was refused, from this side."""
     import zenoh
 
+    if os.environ.get("RUST_LOG"):
+        zenoh.try_init_log_from_env()
     try:
         return zenoh.open(zenoh_config(s))
     except VmrtError:
         raise
     except Exception as e:
-        raise VmrtError(f"zenoh: could not open a {s.mode} session (listen {s.listen}, connect {s.connect}): {e}") from None
+        raise VmrtError(f"zenoh: could not open a {s.mode} session (listen {s.listen}, connect {s.connect}): "
+                        f"{e}") from None
+
+
+def joined(session, timeout: float) -> bool:
+    """True once ``session`` has a link to a router or a peer (within ``timeout`` seconds)."""
+    import time
+
+    t_end = time.monotonic() + timeout
+    while True:
+        if session.info.routers_zid() or session.info.peers_zid():
+            return True
+        if time.monotonic() >= t_end:
+            return False
+        time.sleep(0.05)
 
 
 # --------------------------------------------------------------------------- session files
@@ -214,6 +306,37 @@ def new_credentials(namespace: str, pid: int) -> dict:
     return {"user": user, "password": password, "dictionary_file": str(path)}
 
 
+def read_credentials(path: str | Path) -> dict:
+    """The user and password in a file of one ``user:password`` line, private to its owner
+    (as ssh wants its keys)."""
+    p = Path(path).expanduser()
+    try:
+        mode = p.stat().st_mode
+        text = p.read_text()
+    except OSError as e:
+        raise VmrtError(f"zenoh.credentials_file: {p}: {e.strerror}") from None
+    if mode & 0o077:
+        raise VmrtError(f"zenoh.credentials_file: {p} can be read by other users (mode {mode & 0o777:o}): "
+                        f"chmod 600 {p}")
+    lines = [x.strip() for x in text.splitlines() if x.strip()]
+    user, _, password = lines[0].partition(":") if len(lines) == 1 else ("", "", "")
+    if not user.strip() or not password.strip():
+        raise VmrtError(f"zenoh.credentials_file: {p}: expected one line USER:PASSWORD (this host's, as the "
+                        "router's dictionary lists it)")
+    return {"user": user.strip(), "password": password.strip()}
+
+
+def outward_auth(session: dict | None, credentials_file: str | None) -> dict | None:
+    """What a process that links to other machines presents and demands: this host's user
+    and password (``zenoh.credentials_file``, as the router's dictionary lists them), and
+    the session's own dictionary for whoever joins it; the session's credentials alone
+    without a credentials file."""
+    if not credentials_file:
+        return session
+    host = read_credentials(credentials_file)
+    return {**host, "dictionary_file": session["dictionary_file"] if session else None}
+
+
 def write_session_file(namespace: str, endpoints: list[str], pid: int, auth: dict | None = None) -> Path:
     p = session_dir() / f"{namespace}.json"
     _write_private(p, json.dumps({"namespace": namespace, "endpoints": endpoints, "pid": pid, "auth": auth}))
@@ -245,7 +368,10 @@ def remove_session_file(namespace: str, pid: int) -> None:
 
 def tool_settings(namespace: str, connect: list[str] | None) -> ZenohSettings:
     """Settings for a command-line tool joining a session: the session file's endpoints and
-    credentials, or ``--connect`` endpoints (with the session file's credentials if any)."""
+    credentials, or ``--connect`` endpoints (with the session file's credentials if any). A
+    tool is a Zenoh client of the launcher: it listens on nothing, and the launcher forwards
+    the whole session to it from the start (a peer would have to wait to be linked to every
+    node by gossip)."""
     rec = read_session_file(namespace)
     endpoints = connect or (rec["endpoints"] if rec else None)
     if not endpoints:
@@ -253,5 +379,4 @@ def tool_settings(namespace: str, connect: list[str] | None) -> ZenohSettings:
             f"no running vmrt session for namespace {namespace!r} (start one with `vmrt up CONFIG`, "
             "or pass --connect tcp/HOST:PORT)"
         )
-    return ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:0"], connect=endpoints,
-                         auth=rec.get("auth") if rec else None)
+    return ZenohSettings(mode="client", listen=[], connect=endpoints, auth=rec.get("auth") if rec else None)

@@ -107,10 +107,28 @@ def check_endpoint(v: str) -> str:
 
 
 class ZenohConfig(_Strict):
+    """How the session's processes join Zenoh (docs/runtime.md; across machines: "Several
+    machines" there and docs/security.md)."""
+
     mode: Literal["peer", "client"] = "peer"
     listen: list[str] = Field(default_factory=list)
     connect: list[str] = Field(default_factory=list)
+    #: a Zenoh JSON5 config every process of the session loads (TLS certificates, ...);
+    #: what vmrt sets over it is listed in vmrt.bus.zenoh_config
     config_file: str | None = None
+    #: Zenoh's shared-memory transport: payloads over 3 KB (images) pass between processes
+    #: on one machine through shared memory instead of the socket (Zenoh's own default)
+    shared_memory: bool = True
+    #: "session": the launcher makes credentials for this session and every link demands them
+    #: (Zenoh user/password; the session file, private to the user, hands them to `vmrt`
+    #: tools), so only the session's own processes and its user's tools join; "none": any
+    #: process that reaches an endpoint joins (docs/security.md)
+    auth: Literal["session", "none"] = "none"
+    #: a file of one line USER:PASSWORD, private to its owner (chmod 600): this host's user
+    #: and password for the router it joins (``connect``), as the router's dictionary lists
+    #: them; only the process that links to it (the launcher; every process in client mode)
+    #: presents them
+    credentials_file: str | None = None
 
     @field_validator("listen", "connect")
     @classmethod
@@ -123,14 +141,25 @@ class ZenohConfig(_Strict):
         if v is not None and not Path(v).expanduser().is_file():
             raise ValueError(f"no such Zenoh config file: {v}")
         return v
-    #: Zenoh's shared-memory transport: payloads over 3 KB (images) pass between processes
-    #: on one machine through shared memory instead of the socket (Zenoh's own default)
-    shared_memory: bool = True
-    #: "session": the launcher makes credentials for this session and every link demands them
-    #: (Zenoh user/password; the session file, private to the user, hands them to `vmrt`
-    #: tools), so only the session's own processes and its user's tools join; "none": any
-    #: process that reaches an endpoint joins (docs/security.md)
-    auth: Literal["session", "none"] = "none"
+
+    @model_validator(mode="after")
+    def _usable(self) -> ZenohConfig:
+        """What fails at run time fails here: a config file Zenoh refuses or whose
+        certificates are missing, credentials that are not private or not one line."""
+        from vmrt import bus
+
+        problems = []
+        if self.config_file is not None:
+            problems += bus.config_file_problems(
+                self.config_file, vmrt_sets_auth=self.auth == "session" or self.credentials_file is not None)
+        if self.credentials_file is not None:
+            try:
+                bus.read_credentials(self.credentials_file)
+            except VmrtError as e:
+                problems.append(str(e).removeprefix("zenoh."))
+        if problems:
+            raise ValueError("; ".join(problems))
+        return self
 
 
 class RecordingSettings(_Strict):

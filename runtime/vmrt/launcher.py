@@ -37,6 +37,7 @@ from vmrt.process import ENV, LaunchRecord
 MISSION_STATE = "mission/state"  # shown under the status table when a node publishes it
 EARLY_TIMEOUT_S = 10.0  # how long to wait for an early node (recorder) to join the bus
 EARLY_SETTLE_S = 0.3
+JOIN_TIMEOUT_S = 5.0  # how long to wait for a zenoh.connect endpoint (a router) before saying it refused us
 
 COLOURS = ["cyan", "magenta", "green", "yellow", "blue", "bright_red", "bright_cyan", "bright_magenta",
            "bright_green", "bright_yellow"]
@@ -97,24 +98,50 @@ class Launcher:
 
     # -- Zenoh --------------------------------------------------------------------------
     def _launcher_settings(self) -> ZenohSettings:
+        """The launcher listens on a private loopback port for its nodes and its user's tools.
+        A session that reaches other machines (``zenoh.listen``/``zenoh.connect``, or the
+        config file's endpoints) makes it this host's Zenoh router: the one link of the
+        session to them, presenting this host's credentials (docs/runtime.md, "Several
+        machines"). In client mode it is a client of ``zenoh.connect`` like every node."""
         z = self.cfg.zenoh
-        listen = list(z.listen) or [f"tcp/127.0.0.1:{bus.free_tcp_port()}"]
-        return ZenohSettings(mode=z.mode, listen=listen if z.mode == "peer" else [], connect=list(z.connect),
-                             config_file=z.config_file, shared_memory=z.shared_memory, auth=self.auth)
+        their_listen, their_connect = bus.config_file_endpoints(z.config_file, z.mode)
+        listen = list(dict.fromkeys([*z.listen, *their_listen]))
+        connect = list(dict.fromkeys([*z.connect, *their_connect]))
+        auth = bus.outward_auth(self.auth, z.credentials_file)
+        if z.mode == "client":
+            return ZenohSettings(mode="client", listen=[], connect=connect, config_file=z.config_file,
+                                 shared_memory=z.shared_memory, auth=auth)
+        return ZenohSettings(mode="router" if listen or connect else "peer",
+                             listen=[f"tcp/127.0.0.1:{bus.free_tcp_port()}", *listen], connect=connect,
+                             config_file=z.config_file, shared_memory=z.shared_memory, auth=auth)
 
     def node_settings(self) -> ZenohSettings:
+        """A node is a peer on loopback joined to the launcher (gossip links it to the other
+        nodes), presenting the session's own credentials; in client mode a client of
+        ``zenoh.connect``, presenting this host's."""
         z = self.cfg.zenoh
-        local = [e.replace("0.0.0.0", "127.0.0.1").replace("[::]", "[::1]") for e in self.endpoints]
-        return ZenohSettings(mode=z.mode, listen=["tcp/127.0.0.1:0"] if z.mode == "peer" else [],
-                             connect=local + [c for c in z.connect if c not in local],
+        if z.mode == "client":
+            return ZenohSettings(mode="client", listen=[], connect=list(self.endpoints), config_file=z.config_file,
+                                 shared_memory=z.shared_memory, auth=bus.outward_auth(self.auth, z.credentials_file))
+        return ZenohSettings(mode="peer", listen=["tcp/127.0.0.1:0"], connect=list(self.endpoints),
                              config_file=z.config_file, shared_memory=z.shared_memory, auth=self.auth)
 
     def _open_bus(self) -> None:
-        if self.cfg.zenoh.auth == "session":
+        z = self.cfg.zenoh
+        if z.auth == "session":
             self.auth = bus.new_credentials(self.cfg.namespace, os.getpid())
         settings = self._launcher_settings()
         self.session = bus.open_session(settings)
-        self.endpoints = settings.listen or settings.connect
+        # where the nodes and tools join: the private loopback port (peer, router), or zenoh.connect (client)
+        self.endpoints = settings.listen[:1] if settings.mode != "client" else settings.connect
+        if settings.connect:  # a router or another host's launcher: say whether it let us in
+            where = ", ".join(map(str, settings.connect))
+            if bus.joined(self.session, JOIN_TIMEOUT_S):
+                self.say(f"routing this host's share of the session: joined {where}")
+            else:
+                self.say(f"not joined to {where} after {JOIN_TIMEOUT_S:g} s: unreachable, or it refused this "
+                         "host's certificate or credentials (its log says which; RUST_LOG=warn shows Zenoh's "
+                         "reason here); the nodes keep trying", style="yellow")
         ns = self.cfg.namespace
         self._handles.append(self.session.liveliness().declare_subscriber(
             bus.key(ns, f"{bus.LIVELINESS}/*"), self._on_liveliness, history=True))
