@@ -6,7 +6,6 @@ import contextlib
 import json
 import time
 from pathlib import Path
-from typing import List, Optional
 
 import typer
 from rich.table import Table
@@ -65,9 +64,9 @@ def summarize(msg) -> str:
 def echo(
     key: str = typer.Argument(..., help="Key suffix (camera/top/image) or full key expression; wildcards allowed."),
     count: int = typer.Option(0, "--count", "-n", help="Stop after N messages (0: never)."),
-    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    duration: float | None = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
     namespace: str = NamespaceOpt,
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
 ) -> None:
     """Print the messages on a key expression, decoded, one line each."""
     import queue
@@ -94,10 +93,10 @@ def echo(
 
 def hz(
     key: str = typer.Argument(..., help="Key suffix or full key expression."),
-    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    duration: float | None = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
     window: int = typer.Option(100, "--window", "-w", help="Intervals averaged."),
     namespace: str = NamespaceOpt,
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
 ) -> None:
     """Print the rate of messages on a key expression once a second."""
     import collections
@@ -131,7 +130,7 @@ def topics(
     duration: float = typer.Option(2.0, "--duration", "-t", help="Seconds to listen."),
     all_: bool = typer.Option(False, "--all", help="Include the runtime's own @status keys."),
     namespace: str = NamespaceOpt,
-    connect: Optional[List[str]] = ConnectOpt,
+    connect: list[str] | None = ConnectOpt,
     as_json: bool = typer.Option(False, "--json"),
 ) -> None:
     """List the live key expressions with their message types and rates."""
@@ -168,24 +167,49 @@ def topics(
 
 
 
+#: Zenoh's log for `vmrt router` (RUST_LOG-style; the RUST_LOG variable wins): warnings, and
+#: who is let in or refused (TLS handshakes, user/password, access-control subjects)
+ROUTER_LOG = ("warn,zenoh_transport::unicast::establishment::accept=debug,zenoh_link_tls::unicast=debug,"
+              "zenoh::net::routing::interceptor::access_control=info")
+#: add to --log to see every access-control decision ("... is unauthorized to put on KEY"):
+#: one line per message, for setting up rules rather than for a busy session
+ACL_TRACE = "zenoh::net::routing::interceptor::access_control=trace"
+
+
 def router(
-    listen: Optional[List[str]] = typer.Option(None, "--listen", "-l",
-                                               help="Endpoint(s) to listen on (default tcp/127.0.0.1:7447; "
-                                                    "tcp/0.0.0.0:7447 to accept other machines)."),
-    connect: Optional[List[str]] = typer.Option(None, "--connect", "-e", help="Other routers to connect to."),
-    zenoh_config: Optional[Path] = typer.Option(None, "--zenoh-config", help="Zenoh JSON5 config (TLS, auth)."),
-    duration: Optional[float] = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
+    listen: list[str] | None = typer.Option(None, "--listen", "-l",
+                                               help="Endpoint(s) to listen on (default: the --zenoh-config file's, "
+                                                    "else tcp/127.0.0.1:7447; tcp/0.0.0.0:7447 accepts other "
+                                                    "machines)."),
+    connect: list[str] | None = typer.Option(None, "--connect", "-e", help="Other routers to connect to."),
+    zenoh_config: Path | None = typer.Option(None, "--zenoh-config",
+                                                help="Zenoh JSON5 config (TLS, user/password, access control)."),
+    log: str = typer.Option(ROUTER_LOG, "--log", help="Zenoh's log filter, RUST_LOG syntax (RUST_LOG wins); "
+                                                      f"add ,{ACL_TRACE} to see every access-control decision."),
+    duration: float | None = typer.Option(None, "--duration", "-t", help="Stop after this many seconds."),
 ) -> None:
     """Run a Zenoh router, so that sessions on several machines meet."""
+    import os
     import signal
+    import sys
     import threading
 
+    import zenoh
+
+    from vmrt import bus
     from vmrt.bus import ZenohSettings, open_session
 
-    settings = ZenohSettings(mode="router", listen=list(listen or ["tcp/127.0.0.1:7447"]),
-                             connect=list(connect or []), config_file=str(zenoh_config) if zenoh_config else None)
+    if not sys.stdout.isatty():
+        os.environ.setdefault("NO_COLOR", "1")  # Zenoh's log lines without colour codes in a file
+    zenoh.init_log_from_env_or(log)
+    config_file = str(zenoh_config) if zenoh_config else None
+    their_listen, their_connect = bus.config_file_endpoints(config_file, "router")
+    endpoints = list(listen or their_listen or ["tcp/127.0.0.1:7447"])  # --listen, else the file's, else loopback
+    settings = ZenohSettings(mode="router", listen=endpoints, config_file=config_file,
+                             connect=list(dict.fromkeys([*(connect or []), *their_connect])))
     session = open_session(settings)
-    out.print(f"[vmrt] zenoh router {session.zid()} listening on {', '.join(settings.listen)}")
+    out.print(f"[vmrt] zenoh router {session.zid()} listening on {', '.join(endpoints)}", soft_wrap=True)
+    out.print(f"[vmrt] {describe_router(settings)}", soft_wrap=True)
     stop = threading.Event()
     for s in (signal.SIGINT, signal.SIGTERM):
         signal.signal(s, lambda *_: stop.set())
@@ -193,3 +217,27 @@ def router(
     session.close()
 
 
+def describe_router(settings) -> str:
+    """One line: what the router demands of who joins it (TLS, user/password, access control)."""
+    import json
+
+    from vmrt import bus
+
+    conf = bus.zenoh_config(settings)
+    tls = json.loads(conf.get_json("transport/link/tls"))
+    usrpwd = json.loads(conf.get_json("transport/auth/usrpwd"))
+    acl = json.loads(conf.get_json("access_control"))
+    plain = [e for e in settings.listen if not str(e).startswith(("tls/", "quic/"))]
+    parts = [f"TLS{' with client certificates' if tls.get('enable_mtls') else ''}"
+             if len(plain) < len(settings.listen) else "no TLS",
+             "user/password" if usrpwd.get("dictionary_file") else "no user/password",
+             f"access control (default {acl.get('default_permission', 'deny')}, {len(acl.get('rules') or [])} rules)"
+             if acl.get("enabled") else "no access control"]
+    line = ", ".join(parts)
+    exposed = [e for e in plain if not str(e).startswith(("unixsock-stream/", "unixpipe/", "vsock/"))
+               and not any(h in str(e) for h in ("127.0.0.1", "[::1]", "localhost"))]
+    if exposed:  # TCP on a network: readable on the way; without a password, open to anyone who reaches it
+        line += (f"; WARNING: {', '.join(exposed)} is plain TCP on a network: unencrypted"
+                 + ("" if usrpwd.get("dictionary_file") else ", and any host that reaches it joins")
+                 + " (docs/security.md)")
+    return line + "; refusals are logged below (Zenoh's log)"
