@@ -18,61 +18,16 @@ from __future__ import annotations
 
 import json
 import sys
-import time
 import warnings
 
 import numpy as np
 
+from vmrt.experiments.measure import installed_backends
+from vmrt.experiments.measure import mpc_backend_times as bench_backends  # shared with `vmrt experiment timing`
+
 warnings.filterwarnings("ignore")
 
-WANTED = ["piqp", "qpsolvers:quadprog", "qpsolvers:daqp", "qpsolvers:osqp"]
-
-
-def installed_backends() -> tuple[list[str], list[str]]:
-    """(the wanted backends installed here, the ones skipped because they are not)."""
-    from vmrt.locomotion.qp import available_backends
-
-    have = set(available_backends())
-    return [b for b in WANTED if b in have], [b for b in WANTED if b not in have]
-
-
 BACKENDS, SKIPPED = installed_backends()
-
-
-def bench_backends() -> dict:
-    from vmrt.locomotion.gait import MpcGait
-    from vmrt.locomotion.qp import make_backend
-
-    g = MpcGait(backend="piqp")
-    solvers = {b: make_backend(b) for b in BACKENDS}
-    times = {b: [] for b in BACKENDS}
-    build, dev = [], {b: 0.0 for b in BACKENDS}
-    for cmd in [(0.1, 0, 0), (0.0, 0.05, 0.2), (0.08, -0.03, -0.3), (-0.05, 0.0, 0.0), (0, 0, 0)]:
-        g.set_command(*cmd)
-        for _ in range(300):
-            g.step()
-            if g.tick != 1:
-                continue
-            t0 = time.perf_counter()
-            P, q, G, lo, hi, free = g.mpc.build(g.x_hat, g.y_hat, g.last_plan)
-            build.append(time.perf_counter() - t0)
-            N, m = g.mpc_params.N, len(free)
-            ref = None
-            for b, s in solvers.items():
-                t0 = time.perf_counter()
-                w = s.solve(P, q, None, None, G, lo, hi)
-                times[b].append(time.perf_counter() - t0)
-                steps = np.r_[w[N:N + m], w[2 * N + m:]]
-                if ref is None:
-                    ref = steps
-                elif m:
-                    dev[b] = max(dev[b], float(np.abs(steps - ref).max()))
-    rows = {}
-    for b in BACKENDS:
-        t = np.array(times[b]) * 1e3
-        rows[b] = {"median_ms": float(np.median(t)), "p99_ms": float(np.percentile(t, 99)),
-                       "total_median_ms": float(np.median(t) + np.median(build) * 1e3), "max_step_diff_m": dev[b]}
-    return {"rows": rows, "build_median_ms": float(np.median(build) * 1e3), "n": len(build)}
 
 
 SCENARIOS = [
