@@ -342,6 +342,28 @@ def test_the_launcher_alone_links_out_with_this_hosts_credentials(tmp_path):
     assert client.node_settings().connect == ["tls/10.0.0.1:7447"] and client.node_settings().listen == []
 
 
+def test_a_launcher_the_router_does_not_let_in_says_so(tmp_path, monkeypatch):
+    import io
+
+    from rich.console import Console
+
+    from vmrt import bus, launcher
+    from vmrt.config import load_config
+    from vmrt.registry import discover
+
+    monkeypatch.setattr(launcher, "JOIN_TIMEOUT_S", 0.5)
+    monkeypatch.setenv("XDG_RUNTIME_DIR", str(tmp_path))  # its session file is this test's
+    text = io.StringIO()
+    closed = f"tcp/127.0.0.1:{bus.free_tcp_port()}"  # nothing listens there
+    L = launcher.Launcher(load_config(PIPELINE, [f"zenoh.connect=[{closed}]"]), discover(),
+                          console=Console(file=text, width=200), live_table=False)
+    try:
+        L._open_bus()
+    finally:
+        L.shutdown()
+    assert f"not joined to {closed} after 0.5 s" in text.getvalue(), text.getvalue()
+
+
 def test_check_refuses_what_would_fail_across_machines(tmp_path, monkeypatch):
     from vmrt.config import load_config
     from vmrt.errors import ConfigError
