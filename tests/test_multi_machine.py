@@ -18,6 +18,7 @@ from __future__ import annotations
 import contextlib
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -449,8 +450,16 @@ def test_a_session_across_two_hosts_through_the_router(tmp_path, where):
                 procs.append(h.popen([sys.executable, "-m", "vmrt", "up", str(host_config(repo, h.name, router)),
                                       "--host", h.name, "--no-table"], logs[h.name], cwd=repo))
             up = _wait(lambda: "mission: remote up" in logs["robot"].read_text()
+                       and logs["robot"].read_text().count("running (pid") == 2
                        and "servoing: remote up" in logs["workstation"].read_text(), 45)
             assert up, logs["robot"].read_text()[-2000:] + logs["workstation"].read_text()[-2000:]
+            # only the launcher holds this host's password: not the nodes, not the session file
+            host_password = (repo / "configs/multi_machine/secrets/robot.credentials").read_text().split(":")[1].strip()
+            nodes = [int(x) for x in re.findall(r"running \(pid (\d+)\)", logs["robot"].read_text())]
+            assert len(nodes) == 2 and all(host_password.encode() not in Path(f"/proc/{n}/environ").read_bytes()
+                                           for n in nodes)
+            session_file = robot.home / "vmrt" / "sessions" / "nao.json"
+            assert host_password not in session_file.read_text() and "vmrt-nao" in session_file.read_text()
             on_robot = probe(robot, repo, logs["probe_robot"], "robot", "workstation_done")
             procs.append(on_robot)
             assert _wait(lambda: "READY" in logs["probe_robot"].read_text(), 30), logs["probe_robot"].read_text()
