@@ -226,6 +226,8 @@ def test_usage_errors_are_exit_2_without_traceback():
     ("sim.params.world=/no/such/world.json", "no such world description file: /no/such/world.json"),
     ("zenoh.listen=[tcp/1.2.3.4]", "zenoh.listen: 'tcp/1.2.3.4': expected tcp/<host>:<port>"),
     ("zenoh.connect=[bogus]", "zenoh.connect: 'bogus' is not a Zenoh endpoint"),
+    ("zenoh.listen=[tcp/0.0.0.0:7447]",
+     "zenoh: listen ['tcp/0.0.0.0:7447']: no other host can join there with auth: session"),
     ("zenoh.config_file=/no/such/zenoh.json5", "zenoh.config_file: no such Zenoh config file: /no/such/zenoh.json5"),
     ("recording.path=/dev/full/x.mcap", "nodes.recorder.params.path: /dev/full/x.mcap: cannot write into /dev/full"),
     ("recording.path=x-{robot}.mcap", "recording.path: bad placeholder"),

@@ -68,7 +68,7 @@ class Session:
     def __enter__(self):
         self.launcher.start()
         self.thread.start()
-        self.zs = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=self.launcher.endpoints))
+        self.zs = bus.open_session(self.launcher.node_settings())
         return self
 
     def count(self) -> int:
@@ -334,11 +334,13 @@ def test_plugins_command_lists_ports_and_params():
 
 def test_one_config_across_two_hosts():
     """Two launchers share one config, each with --host: the flow crosses them, and each
-    shows the other's nodes as remote (seen through their liveliness tokens)."""
+    shows the other's nodes as remote (seen through their liveliness tokens). Directly,
+    without a router, on a trusted network: so without the session's credentials (which
+    the other host cannot know; test_multi_machine.py has the router with passwords)."""
     from vmrt.registry import discover
 
     port = bus.free_tcp_port()
-    hosts = ["ticker.host=laptop", "relay.host=robot", "counter.host=robot"]
+    hosts = ["ticker.host=laptop", "relay.host=robot", "counter.host=robot", "zenoh.auth=none"]
     robot = Session(RT / "pipeline.yaml", hosts + [f"zenoh.listen=[tcp/127.0.0.1:{port}]"])
     robot.launcher = Launcher(robot.cfg, discover(), host="robot", live_table=False)
     robot.thread = threading.Thread(target=robot.launcher.wait, daemon=True)

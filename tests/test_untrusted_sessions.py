@@ -61,7 +61,7 @@ class _Session:
     def __enter__(self):
         self.launcher.start()
         self.thread.start()
-        self.zs = bus.open_session(bus.ZenohSettings(listen=["tcp/127.0.0.1:0"], connect=self.launcher.endpoints))
+        self.zs = bus.open_session(self.launcher.node_settings())
         assert _wait(lambda: all(n.state == "running" for n in self.launcher.nodes.values()), 30), \
             {k: n.state for k, n in self.launcher.nodes.items()}
         self.pids = [n.pid for n in self.launcher.nodes.values()]

@@ -125,8 +125,9 @@ class ZenohSettings:
     config_file: str | None = None  # a Zenoh JSON5 config (TLS, ACL, ...): what vmrt sets is in zenoh_config
     multicast_scouting: bool = False
     shared_memory: bool = True  # Zenoh's own default; False really turns it off
-    #: Zenoh user/password authentication: {"user", "password", "dictionary_file"} (the
-    #: session's credentials, see :func:`new_credentials` and :func:`outward_auth`), or None
+    #: Zenoh user/password authentication: {"user", "password", "dictionary_file"}, any of
+    #: them absent (the session's credentials, see :func:`new_credentials` and
+    #: :func:`outward_auth`), or None
     auth: dict | None = None
 
     def to_json(self) -> dict:
@@ -236,7 +237,7 @@ def zenoh_config(s: ZenohSettings):
             {"peer": {"to_router": "always", "to_peer": "greater-zid"}}))
     if s.auth:  # the links this process opens present user/password; those it accepts must match the dictionary
         conf.insert_json5("transport/auth/usrpwd", json.dumps(
-            {"user": s.auth["user"], "password": s.auth["password"], "dictionary_file": s.auth["dictionary_file"]}))
+            {k: s.auth[k] for k in ("user", "password", "dictionary_file") if s.auth.get(k)}))
     return conf
 
 
@@ -329,11 +330,12 @@ def read_credentials(path: str | Path) -> dict:
 def outward_auth(session: dict | None, credentials_file: str | None) -> dict | None:
     """What a process that links to other machines presents and demands: this host's user
     and password (``zenoh.credentials_file``, as the router's dictionary lists them), and
-    the session's own dictionary for whoever joins it; the session's credentials alone
-    without a credentials file."""
-    if not credentials_file:
-        return session
-    host = read_credentials(credentials_file)
+    the session's own dictionary for whoever joins it. Without a credentials file it
+    presents nothing (a router that asks for no password lets it in; one that asks refuses
+    it, and the launcher says so) and still demands the session's credentials."""
+    if not session and not credentials_file:
+        return None
+    host = read_credentials(credentials_file) if credentials_file else {}
     return {**host, "dictionary_file": session["dictionary_file"] if session else None}
 
 

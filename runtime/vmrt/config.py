@@ -8,7 +8,8 @@ zenoh:
   mode: peer                  # peer | client
   listen: []                  # default: the launcher listens on tcp/127.0.0.1:<free port>
   connect: []                 # e.g. [tcp/192.168.1.10:7447] to join a router on another machine
-  config_file: null           # a Zenoh JSON5 config (TLS, authentication); our keys override it
+  config_file: null           # a Zenoh JSON5 config (TLS, ACL); vmrt sets some keys over it (docs/runtime.md)
+  auth: session               # session: only this session's processes and its user's tools join | none
 nodes:
   - name: sim
     plugin: mujoco_sim        # an entry-point name of the vmrt.plugins group (`vmrt plugins`)
@@ -123,7 +124,7 @@ class ZenohConfig(_Strict):
     #: (Zenoh user/password; the session file, private to the user, hands them to `vmrt`
     #: tools), so only the session's own processes and its user's tools join; "none": any
     #: process that reaches an endpoint joins (docs/security.md)
-    auth: Literal["session", "none"] = "none"
+    auth: Literal["session", "none"] = "session"
     #: a file of one line USER:PASSWORD, private to its owner (chmod 600): this host's user
     #: and password for the router it joins (``connect``), as the router's dictionary lists
     #: them; only the process that links to it (the launcher; every process in client mode)
@@ -152,6 +153,12 @@ class ZenohConfig(_Strict):
         if self.config_file is not None:
             problems += bus.config_file_problems(
                 self.config_file, vmrt_sets_auth=self.auth == "session" or self.credentials_file is not None)
+        if self.auth == "session" and self.mode == "peer" and not problems:
+            listen = self.listen + bus.config_file_endpoints(self.config_file, self.mode)[0]
+            if listen:
+                problems.append(f"listen {listen}: no other host can join there with auth: session (the "
+                                "credentials are this session's own); join every host to a router (docs/runtime.md, "
+                                "'Several machines'), or set zenoh.auth: none on a network you trust")
         if self.credentials_file is not None:
             try:
                 bus.read_credentials(self.credentials_file)
@@ -173,8 +180,9 @@ class RecordingSettings(_Strict):
     chunk_size: int = Field(4 * 1024 * 1024, gt=0, le=1 << 30, description="bytes per MCAP chunk (before compression)")
     flush_period_s: float = Field(1.0, gt=0, le=3600, description="finish a chunk at least this often (bounds the "
                                                                "loss of a SIGKILL)")
-    max_backlog_mb: float = Field(1024.0, gt=0, le=1e6, description="samples waiting to be written at most (MB); past "
-                                                               "it new ones are dropped, counted in the file's statistics")
+    max_backlog_mb: float = Field(1024.0, gt=0, le=1e6,
+                                  description="samples waiting to be written at most (MB); past it new ones are "
+                                              "dropped, counted in the file's statistics")
 
     @field_validator("path")
     @classmethod
@@ -412,7 +420,8 @@ def apply_overrides(data: dict[str, Any], overrides: list[str]) -> dict[str, Any
             target = names[parts[0]]
             rest = parts[1:]
             if not rest:
-                raise ConfigError(f"--set {item}: name a field of node {parts[0]!r} (for example {parts[0]}.plugin=...)")
+                raise ConfigError(f"--set {item}: name a field of node {parts[0]!r} "
+                                  f"(for example {parts[0]}.plugin=...)")
         elif parts[0] in Config.model_fields and parts[0] != "nodes":
             target, rest = data, parts
         else:

@@ -95,6 +95,7 @@ class Launcher:
         self.ended_by: NodeProc | None = None  # the ends_session node whose exit ended the session
         self.mission: MissionState | None = None  # the latest mission state, for the table
         self.auth: dict | None = None  # the session's credentials (zenoh.auth: session)
+        self._router = False  # this host's Zenoh router: the session reaches other machines
 
     # -- Zenoh --------------------------------------------------------------------------
     def _launcher_settings(self) -> ZenohSettings:
@@ -131,6 +132,7 @@ class Launcher:
         if z.auth == "session":
             self.auth = bus.new_credentials(self.cfg.namespace, os.getpid())
         settings = self._launcher_settings()
+        self._router = settings.mode == "router"
         self.session = bus.open_session(settings)
         # where the nodes and tools join: the private loopback port (peer, router), or zenoh.connect (client)
         self.endpoints = settings.listen[:1] if settings.mode != "client" else settings.connect
@@ -337,8 +339,9 @@ class Launcher:
     def start(self) -> None:
         self._open_bus()
         where = ", ".join(self.endpoints)
-        self.say(f"namespace {self.cfg.namespace}: zenoh {self.cfg.zenoh.mode} on {where}"
-                 + (", simulated time" if self.sim_time else ""))
+        role = ("client of" if self.cfg.zenoh.mode == "client" else "router on" if self._router else "peer on")
+        self.say(f"namespace {self.cfg.namespace}: zenoh {role} {where}"
+                 + (" (session credentials)" if self.auth else "") + (", simulated time" if self.sim_time else ""))
         pending = [n for n in self.nodes.values() if n.state == "pending"]
         early = [n for n in pending if self._spec(n) is not None and self._spec(n).early]
         for n in early:
