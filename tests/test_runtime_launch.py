@@ -371,13 +371,17 @@ def test_status_table_renders():
 
     L = Launcher(load_config(RT / "pipeline.yaml"), discover(), live_table=False)
     L.sim_clock = (12.5, 0.98)
-    console = Console(record=True, width=120)
+    L.nodes["relay"].status = m.NodeStatus(node="relay", dropped={"a": 2, "b": 3}, decode_errors={"a": 7},
+                                           rejected={"a: not finite": 4, "b: clipped": 5})
+    console = Console(record=True, width=140)
     console.print(L.table())
     text = console.export_text()
     assert "sim time 12.5 s" in text and "x0.98 real time" in text
-    for col in ("node", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs"):
+    for col in ("node", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs", "refused"):
         assert col in text
     assert "ticker" in text and "pending" in text
+    relay = next(line for line in text.splitlines() if "relay" in line)
+    assert re.findall(r"\d+", relay)[-3:] == ["5", "7", "9"], relay  # dropped, bad msgs, refused
 
 
 def test_node_waiting_for_sim_time_stops_on_sigterm():

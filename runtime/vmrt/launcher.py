@@ -318,18 +318,20 @@ class Launcher:
             if ms.outcome:
                 caption += f" · {ms.outcome}" + (f": {ms.text}" if ms.text else "")
         t = Table(title=title, caption=caption, expand=False)
-        numbers = ("pid", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs")
-        for col in ("node", "plugin", "pid", "state", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs"):
+        # dropped: by latest-only inputs; bad msgs: did not decode; refused: decoded, but refused
+        # or corrected by the plugin for what they mean (a non-finite or out-of-range command)
+        numbers = ("pid", "restarts", "out msg/s", "in msg/s", "dropped", "bad msgs", "refused")
+        for col in ("node", "plugin", *numbers[:1], "state", *numbers[1:]):
             t.add_column(col, justify="right" if col in numbers else "left")
         with self._lock:
             for n in self.nodes.values():
                 st_style = {"running": "green", "remote up": "green", "failed": "red", "remote down": "red",
                             "backoff": "yellow", "stalled": "yellow"}.get(n.state, "")
-                bad = sum(n.status.decode_errors.values()) if n.status else 0
-                dropped = sum(n.status.dropped.values()) if n.status else 0  # by latest-only inputs, say
+                counts = [sum(getattr(n.status, f).values()) if n.status else 0
+                          for f in ("dropped", "decode_errors", "rejected")]
                 t.add_row(Text(n.cfg.name, style=n.colour), n.cfg.plugin, str(n.pid or "-"),
                           Text(n.state if n.state != "exited" else f"exited ({n.exit_code})", style=st_style),
-                          str(n.restarts), f"{n.rate_out:.1f}", f"{n.rate_in:.1f}", str(dropped), str(bad))
+                          str(n.restarts), f"{n.rate_out:.1f}", f"{n.rate_in:.1f}", *map(str, counts))
         return t
 
     # -- the main loop ------------------------------------------------------------------
@@ -454,7 +456,7 @@ class Launcher:
 
 def _counters_ok(st: NodeStatus) -> bool:
     """A status whose counters are what the table sums: key -> int (a forged status is not)."""
-    for d in (st.published, st.received, st.decode_errors, st.dropped):
+    for d in (st.published, st.received, st.decode_errors, st.dropped, st.rejected):
         if not isinstance(d, dict) or not all(isinstance(k, str) and type(v) is int for k, v in d.items()):
             return False
     return isinstance(st.node, str) and type(st.pid) is int
