@@ -431,6 +431,8 @@ def test_replay_plugin_publishes_raw_and_waits_for_nodes(tmp_path):
     rec = Recording(path)
     ticks = [s for s in node.raw_sent if s.key.endswith("/example/ticks")]
     assert [(s.header, s.payload) for s in ticks] == [(r.header, r.payload) for r in rec.messages()]
+    # every key's publisher declared before the first message, blocking on congestion
+    assert node.raw_declared == {"example/ticks": True, "clock": True}
 
 
 def test_the_committed_foxglove_layout_is_the_generated_one():

@@ -190,7 +190,11 @@ def replay(node, params: ReplayParams):
     rec = Recording(params.path)
     stop = threading.Event()
     keys = replayed_keys(rec, params)
-    publish, publishers = _declared(node, keys + ["clock"])
+    # declared now, before the wait for the nodes, so that the first message of a key (the
+    # first image, the one path) is not sent by a publisher declared a moment before it;
+    # congestion blocks the replay rather than dropping a message
+    node.declare_raw([*keys, "clock"], block=True)
+    publish = node.publish_raw
     if params.latched:
         publish = _settling(publish, set(params.latched), params.latched_settle_s, stop)
     gate = None
@@ -209,33 +213,9 @@ def replay(node, params: ReplayParams):
         if node.stopping:
             stop.set()
         th.join(0.05)
-    for p in publishers:
-        p.undeclare()
     node.log.info("replayed %d messages in %.2f s%s", sum(rp.stats.published.values()), rp.stats.duration_s,
                   f"; {gate.waits} waited for the nodes' outputs, given up: {sum(gate.given_up.values())}"
                   if gate else "")
-
-
-def _declared(node, suffixes: list[str]):
-    """(``publish(suffix, header, payload)``, its publishers): one publisher per key,
-    declared now, before the wait for the nodes, so that the first message of a key (the
-    first image, the one path) is not sent by a publisher declared a moment before it.
-    Congestion blocks the replay rather than dropping a message. Without a Zenoh session
-    (a test double): the node's own ``publish_raw``."""
-    session = getattr(node, "session", None)
-    if session is None:
-        return node.publish_raw, []
-    import zenoh
-
-    from vmrt import bus
-
-    pubs = {k: session.declare_publisher(bus.key(node.namespace, k), congestion_control=zenoh.CongestionControl.BLOCK)
-            for k in dict.fromkeys(suffixes)}
-
-    def publish(suffix: str, header: bytes, payload: bytes) -> None:
-        pubs[suffix].put(payload, attachment=header)
-
-    return publish, list(pubs.values())
 
 
 def _settling(publish, keys: set[str], settle_s: float, stop: threading.Event):

@@ -64,17 +64,30 @@ def subscribe_raw(session, namespace: str, pattern: str, callback):
 
 class RawPublisher:
     """``put(suffix, header, payload)``: publish bytes as they are (a recording's, replayed),
-    one Zenoh publisher per key, declared on first use; :meth:`close` undeclares them."""
+    one Zenoh publisher per key, declared on first use or ahead by :meth:`declare`;
+    :meth:`close` undeclares them."""
 
     def __init__(self, session, namespace: str) -> None:
         self.session = session
         self.namespace = namespace
         self._pubs: dict[str, object] = {}
 
+    def declare(self, suffix: str, *, block: bool = False) -> None:
+        """Declare the publisher of ``suffix`` now (its first sample then does not race the
+        subscribers' discovery of a publisher declared a moment before it). ``block``: when
+        the link is congested, wait instead of dropping (Zenoh's congestion control)."""
+        import zenoh
+
+        if suffix in self._pubs:
+            return
+        cc = zenoh.CongestionControl.BLOCK if block else zenoh.CongestionControl.DROP
+        self._pubs[suffix] = self.session.declare_publisher(full_key(self.namespace, suffix), congestion_control=cc)
+
     def put(self, suffix: str, header: bytes, payload: bytes) -> None:
         pub = self._pubs.get(suffix)
         if pub is None:
-            pub = self._pubs[suffix] = self.session.declare_publisher(full_key(self.namespace, suffix))
+            self.declare(suffix)
+            pub = self._pubs[suffix]
         pub.put(payload, attachment=header)
 
     def close(self) -> None:

@@ -18,7 +18,7 @@ import logging
 import os
 import queue
 import threading
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass
 from typing import Any
 
@@ -306,6 +306,12 @@ class Node:
         """Publish a header and payload as they are (no encoding, no seq or stamp filled in)."""
         raise NotImplementedError
 
+    def declare_raw(self, key_suffixes: Iterable[str], *, block: bool = False) -> None:
+        """Declare the publishers of :meth:`publish_raw` for these keys now, before their first
+        message (so that it is not lost to discovery); ``block``: on congestion, wait rather
+        than drop (a replay, whose every message counts). Undeclared with the node."""
+        raise NotImplementedError
+
     def node_alive(self, name: str, timeout: float = 1.0) -> bool:
         """True if the node ``name`` of this session has joined the bus."""
         raise NotImplementedError
@@ -496,6 +502,10 @@ class ZenohNode(Node):
 
     def publish_raw(self, key_suffix: str, header: bytes, payload: bytes) -> None:
         self._raw_publisher.put(key_suffix, header, payload)
+
+    def declare_raw(self, key_suffixes: Iterable[str], *, block: bool = False) -> None:
+        for k in key_suffixes:
+            self._raw_publisher.declare(k, block=block)
 
     def node_alive(self, name: str, timeout: float = 1.0) -> bool:
         return bus.node_alive(self.session, self.namespace, name, timeout)

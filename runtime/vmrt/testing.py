@@ -42,6 +42,7 @@ class MockNode(Node):
         self.error: BaseException | None = None
         self._raw_subs: list[tuple[str, Any]] = []  # (full key pattern, callback)
         self.raw_sent: list[bus.RawSample] = []
+        self.raw_declared: dict[str, bool] = {}  # key suffix -> block, by declare_raw
         self.alive = set(alive or ())  # node names node_alive() reports as up
 
     # scripted inputs ----------------------------------------------------------------------
@@ -149,6 +150,9 @@ class MockNode(Node):
 
     def publish_raw(self, key_suffix: str, header: bytes, payload: bytes) -> None:
         self.raw_sent.append(bus.RawSample(bus.full_key(self.namespace, key_suffix), header, payload))
+
+    def declare_raw(self, key_suffixes, *, block: bool = False) -> None:
+        self.raw_declared.update({k: block for k in key_suffixes})
 
     def node_alive(self, name: str, timeout: float = 1.0) -> bool:
         return name in self.alive
