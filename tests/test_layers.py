@@ -49,3 +49,24 @@ def test_the_probe_catches_an_upward_import(tmp_path):
                        capture_output=True, text=True, timeout=60, cwd=tmp_path,
                        env={**__import__("os").environ, "PYTHONPATH": str(tmp_path)})
     assert r.returncode != 0 and "layer violation: zenoh" in r.stderr
+
+
+def test_plugins_reach_the_bus_only_through_the_node_api():
+    """A plugin is wiring over the node API (design.md): it imports no Zenoh and never
+    reaches for the node's Zenoh session, so MockNode runs it and the transport can change."""
+    import ast
+    from pathlib import Path
+
+    found = []
+    for path in sorted((Path(__file__).parent.parent / "plugins" / "vmrt_plugins").glob("*.py")):
+        for n in ast.walk(ast.parse(path.read_text())):
+            names = ([a.name for a in n.names] if isinstance(n, ast.Import)
+                     else [n.module or ""] if isinstance(n, ast.ImportFrom) else [])
+            if any(x == "zenoh" or x.startswith("zenoh.") for x in names):
+                found.append(f"{path.name}:{n.lineno}: imports zenoh")
+            if isinstance(n, ast.Attribute) and n.attr == "session":
+                found.append(f"{path.name}:{n.lineno}: .session")
+            if isinstance(n, ast.Call) and getattr(n.func, "id", "") == "getattr" and len(n.args) > 1 \
+                    and getattr(n.args[1], "value", None) == "session":
+                found.append(f"{path.name}:{n.lineno}: getattr(..., 'session')")
+    assert not found, found
