@@ -70,3 +70,22 @@ def test_plugins_reach_the_bus_only_through_the_node_api():
                     and getattr(n.args[1], "value", None) == "session":
                 found.append(f"{path.name}:{n.lineno}: getattr(..., 'session')")
     assert not found, found
+
+
+def test_nothing_below_the_command_line_imports_it():
+    """The experiments, the simulator and the plugins sit under ``vmrt.cli`` (they are what the
+    commands call): none of them imports it, so what a command and an experiment share (a
+    memory taught in the simulator, ``vmrt_sim.taught_memory``) lives below both."""
+    import ast
+    from pathlib import Path
+
+    root = Path(__file__).parent.parent
+    found = []
+    for folder in ("runtime/vmrt/experiments", "sim/vmrt_sim", "plugins/vmrt_plugins"):
+        for path in sorted((root / folder).rglob("*.py")):
+            for n in ast.walk(ast.parse(path.read_text())):
+                names = ([a.name for a in n.names] if isinstance(n, ast.Import)
+                         else [n.module or ""] if isinstance(n, ast.ImportFrom) else [])
+                if any(x == "vmrt.cli" or x.startswith("vmrt.cli.") for x in names):
+                    found.append(f"{path.relative_to(root)}:{n.lineno}")
+    assert not found, found

@@ -136,7 +136,7 @@ def test_build_from_recording(tmp_path):
 def test_ensure_memory_teaches_once_then_reuses_and_never_overwrites_a_foreign_one(tmp_path):
     """The main job's cache: the memory described by the config's memory.teach is taught
     when missing, reused when present, and a folder holding another memory is refused."""
-    from vmrt.cli.memory import ensure_memory
+    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig
     from vmrt.memory import load_memory
     from vmrt.memory.storage import MANIFEST

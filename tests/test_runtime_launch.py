@@ -467,8 +467,8 @@ def test_exit_status_counts_a_node_waiting_to_restart_and_survives_a_forged_stat
          "restart": {"policy": "on-failure", "max_restarts": 5, "backoff_s": 60, "backoff_max_s": 60}}]}))
     proc, lines = _start_vmrt_up(cfg, "--duration", "12")
     try:
-        assert _wait(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines), 30), \
-            "\n".join(lines)
+        assert _wait(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines)
+                     and "ticker" in _node_pids(lines), 30), "\n".join(lines)
         s = bus.open_session(bus.tool_settings("backofftest", None))
         try:
             forged = m.NodeStatus(node="ticker", plugin="ticker", pid=_node_pids(lines)["ticker"])

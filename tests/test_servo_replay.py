@@ -54,7 +54,7 @@ def vmrt(*args: str, cwd: Path, timeout: float) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def memory(tmp_path_factory) -> str:
     """A memory of the corridor's last leg, taught in a temporary folder."""
-    from vmrt.cli.memory import ensure_memory
+    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig
 
     path = tmp_path_factory.mktemp("memory") / "corridor_end-last_leg"

@@ -93,7 +93,7 @@ PROVIDED = ("camera/top/image", "joint_states", "servo/path")  # published by th
 def memory_folder(quick: bool, tmp: Path, console) -> Path:
     """The visual memory to follow: the default config's (its cache if taught from the same
     spec, else taught into ``tmp``), or in quick mode a small one taught into ``tmp``."""
-    from vmrt.cli.memory import ensure_memory
+    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig, TeachSpec, load_config
     from vmrt.memory.storage import MANIFEST, load_manifest
 

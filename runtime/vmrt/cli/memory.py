@@ -24,7 +24,7 @@ from pathlib import Path
 import numpy as np
 import typer
 
-from vmrt.config import MemoryConfig, TeachSpec
+from vmrt.config import TeachSpec
 from vmrt.errors import VmrtError
 
 memory_app = typer.Typer(help="Build, inspect and draw visual memories.", no_args_is_help=True)
@@ -36,88 +36,6 @@ def _parse_K(text: str) -> np.ndarray:
     except ValueError:
         raise VmrtError(f"--K: expected 'fx,fy,cx,cy' (4 numbers), got {text!r}") from None
     return np.array([[fx, 0, cx], [0, fy, cy], [0, 0, 1.0]])
-
-
-def _sim_frames(spec: TeachSpec, progress=None) -> list:
-    """Teach frames from the simulator; ``spec.route`` is one route name or several, comma
-    separated (one branch each, taught as a RouteGraph)."""
-    from vmrt_sim.routes import RouteGraph
-    from vmrt_sim.teach import teach_route
-    from vmrt_sim.worlds import build_world
-
-    w = build_world(spec.world, seed=spec.seed)
-    routes = w.routes
-    names = [r.strip() for r in spec.route.split(",") if r.strip()]
-    for r in names:
-        if r not in routes:
-            raise VmrtError(f"route: world {spec.world!r} has no route {r!r} (routes: {', '.join(routes)})")
-    target = routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=spec.route)
-    drive = {k: v for k, v in (("speed", spec.speed), ("frame_hz", spec.frame_hz)) if v is not None}
-    return teach_route(w, target, seed=spec.seed, progress=progress, **drive).frames
-
-
-def _build_params(**given):
-    """BuildParams with the given values; the ones left None keep BuildParams' defaults."""
-    from vmrt.memory.build import BuildParams
-
-    return BuildParams(**{k: v for k, v in given.items() if v is not None})
-
-
-def teach_memory(folder: Path, spec: TeachSpec, *, keep_images: bool = True, retrieval: bool = True,
-                 junction_min_matches: int | None = None, console=None):
-    """Teach ``spec``'s route in the simulator and save the memory built from it in ``folder``,
-    with a progress bar (the drive, then the features). The manifest keeps ``spec`` (its
-    ``meta.teach``), which is how :func:`ensure_memory` recognizes it later."""
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    from vmrt.memory.build import build_memory
-    from vmrt.memory.retrieval import BowIndex
-    from vmrt.memory.storage import save_memory
-
-    with Progress(TextColumn("[vmrt] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
-                  TimeElapsedColumn(), console=console, transient=False) as bar:
-        drive = bar.add_task(f"teaching {spec.world}/{spec.route} in the simulator", total=1.0)
-        frames = _sim_frames(spec, progress=lambda f: bar.update(drive, completed=f))
-        bar.update(drive, completed=1.0)
-        feats = bar.add_task(f"building the memory from {len(frames)} frames", total=len(frames))
-        params = _build_params(feature_method=spec.method, keyframe_fraction=spec.keyframe_fraction,
-                               junction_min_matches=junction_min_matches, keep_images=keep_images)
-        mem = build_memory(frames, params, progress=lambda d, _n: bar.update(feats, completed=d),
-                           meta={"source": f"simulator world {spec.world} seed {spec.seed} route {spec.route}",
-                                 "teach": spec.model_dump()})
-        idx = BowIndex.build(mem) if retrieval else None
-    save_memory(mem, folder, retrieval=idx)
-    return mem
-
-
-def ensure_memory(cfg: MemoryConfig, console=None) -> Path | None:
-    """The session's memory folder, taught first when the config says how and it is not
-    there yet (a cache: a second start reuses it). A folder holding another memory than
-    the one described is an error, never overwritten, unless vmrt taught it (a stale cache)."""
-    from vmrt.memory.storage import MANIFEST, load_manifest
-
-    folder = cfg.folder()
-    if folder is None or cfg.teach is None:
-        return folder
-    want = cfg.teach.model_dump()
-    if (folder / MANIFEST).is_file():
-        have = (load_manifest(folder).get("meta") or {}).get("teach")
-        if have == want:
-            if console is not None:
-                console.print(f"[vmrt] visual memory {folder}: taught before, reused", markup=False,
-                              soft_wrap=True)
-            return folder
-        if not isinstance(have, dict):
-            raise VmrtError(f"memory.path: {folder} holds a memory that was not taught from memory.teach "
-                            f"({want}); remove it, or point memory.path elsewhere")
-    elif folder.exists() and any(folder.iterdir()):
-        raise VmrtError(f"memory.path: {folder} exists and is not a visual memory; remove it or point "
-                        "memory.path elsewhere")
-    mem = teach_memory(folder, cfg.teach, console=console)
-    if console is not None:
-        console.print(f"[vmrt] visual memory {folder}: {len(mem)} key images (taught now; reused next time)",
-                      markup=False, soft_wrap=True)
-    return folder
 
 
 @memory_app.command("build")
@@ -147,6 +65,7 @@ def build_command(
     from vmrt.memory.retrieval import BowIndex
     from vmrt.memory.storage import save_memory
     from vmrt.recording.frames import frames_from_recording
+    from vmrt_sim.taught_memory import build_params, teach_memory
 
     sources = [s for s in (teach, images, recording, world) if s is not None]
     if len(sources) != 1:
@@ -171,8 +90,8 @@ def build_command(
                            junction_min_matches=junction_min_matches)
         _report(out, mem)
         return
-    params = _build_params(feature_method=method, keyframe_fraction=keyframe_fraction,
-                           junction_min_matches=junction_min_matches, keep_images=keep_images)
+    params = build_params(feature_method=method, keyframe_fraction=keyframe_fraction,
+                          junction_min_matches=junction_min_matches, keep_images=keep_images)
     mem = build_memory(frames, params, meta=meta, log=typer.echo)
     idx = BowIndex.build(mem) if retrieval else None
     save_memory(mem, out, retrieval=idx)

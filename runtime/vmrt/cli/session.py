@@ -35,7 +35,7 @@ def up(
         overrides += ["view.enabled=true"]
     cfg, reg = load_checked(config, overrides)
     if any(n.params.get("memory") == cfg.memory.path for n in cfg.enabled_nodes(host)):
-        from vmrt.cli.memory import ensure_memory
+        from vmrt_sim.taught_memory import ensure_memory
 
         ensure_memory(cfg.memory, console=out)  # taught first if the config says how and it is missing
     if host is not None and not any(n.host == host for n in cfg.enabled_nodes()):
