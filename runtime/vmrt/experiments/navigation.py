@@ -119,7 +119,7 @@ def plans(ctx: Context, geo: PathGeometry, world, cam: np.ndarray) -> list[Plan]
 
 def _memory(ctx: Context):
     """The memory folder, the extra overrides that point a session at it, and the world name."""
-    from vmrt.cli.memory import ensure_memory
+    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import load_config
 
     if ctx.quick:
