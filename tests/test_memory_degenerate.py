@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+
 from vmrt.memory.localization import compare_features
 from vmrt.vision import Features
 

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
 from vmrt.memory import CostParams, EdgeMeasurement, KeyImage, VisualMemory, edge_cost, make_planner
 from vmrt.memory.costs import edge_costs

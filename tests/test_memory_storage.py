@@ -6,6 +6,7 @@ import json
 
 import numpy as np
 import pytest
+
 from vmrt.errors import VmrtError
 from vmrt.memory import EdgeMeasurement, KeyImage, VisualMemory, load_memory, save_memory
 from vmrt.memory.retrieval import BowIndex

@@ -92,8 +92,8 @@ def navigate(config: Path, tmp: Path, *overrides: str, timeout: float = 600) -> 
 @pytest.fixture(scope="module")
 def memory(tmp_path_factory) -> str:
     """The corridor memory of configs/default.yaml, taught once for this module."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig
+    from vmrt_sim.taught_memory import ensure_memory
 
     path = tmp_path_factory.mktemp("memory") / "corridor-one_turn"
     cfg = MemoryConfig.model_validate({"path": str(path), "teach": {"world": "corridor", "route": "one_turn",

@@ -62,7 +62,7 @@ def test_a_client_without_the_credentials_can_neither_listen_nor_publish_nor_que
         intruder = _raw_client(rec["endpoints"], auth)
         got: list[str] = []
         try:
-            intruder.declare_subscriber(bus.key(ns, "**"), lambda s: got.append(str(s.key_expr)))
+            intruder.declare_subscriber(bus.key(ns, "**"), lambda s, got=got: got.append(str(s.key_expr)))
             header, payload = codec.encode(m.Event(kind="intruder", text="forged tick"))
             for _ in range(10):
                 intruder.put(bus.key(ns, "example/ticks"), payload, attachment=header)

@@ -54,8 +54,8 @@ def vmrt(*args: str, cwd: Path, timeout: float) -> tuple[int, str]:
 @pytest.fixture(scope="module")
 def memory(tmp_path_factory) -> str:
     """A memory of the corridor's last leg, taught in a temporary folder."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig
+    from vmrt_sim.taught_memory import ensure_memory
 
     path = tmp_path_factory.mktemp("memory") / "corridor_end-last_leg"
     return str(ensure_memory(MemoryConfig.model_validate({"path": str(path), "teach": TEACH})))

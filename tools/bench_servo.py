@@ -93,9 +93,9 @@ PROVIDED = ("camera/top/image", "joint_states", "servo/path")  # published by th
 def memory_folder(quick: bool, tmp: Path, console) -> Path:
     """The visual memory to follow: the default config's (its cache if taught from the same
     spec, else taught into ``tmp``), or in quick mode a small one taught into ``tmp``."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig, TeachSpec, load_config
     from vmrt.memory.storage import MANIFEST, load_manifest
+    from vmrt_sim.taught_memory import ensure_memory
 
     if quick:
         spec = TeachSpec(world="corridor", route="first_leg", speed=0.3, frame_hz=2.0, keyframe_fraction=0.6)

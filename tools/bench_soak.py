@@ -68,8 +68,8 @@ def _slope_per_min(ts: list[float], ys: list[float]) -> float:
 
 def memory_folder(tmp: Path) -> Path:
     """The default config's memory (reused from the cache when taught from the same spec)."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import load_config
+    from vmrt_sim.taught_memory import ensure_memory
 
     cfg = load_config(ROOT / "configs" / "kinematic.yaml")
     cached = cfg.memory.folder()

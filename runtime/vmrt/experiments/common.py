@@ -209,8 +209,8 @@ def taught_memory(world: str, route: str, *, keyframe_fraction: float | None = 0
     """The memory of ``world``'s route(s) taught in the simulator, cached in
     ``$VMRT_CACHE/memories/<name>`` (default ``<world>-<route>``) and reused while it was
     taught from the same spec (:func:`vmrt_sim.taught_memory.ensure_memory`, as ``vmrt up`` does)."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig, TeachSpec
+    from vmrt_sim.taught_memory import ensure_memory
 
     spec = TeachSpec(world=world, route=route, keyframe_fraction=keyframe_fraction)
     folder = cache_dir() / "memories" / (name or f"{Path(world).stem}-{route.replace(',', '+')}")

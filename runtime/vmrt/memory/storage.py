@@ -210,7 +210,7 @@ def load_memory(folder: str | Path, *, load_images: bool = True) -> VisualMemory
     Features = _features_class()
     mem = VisualMemory(feature_method=man.get("feature_method", ""), meta=man.get("meta", {}))
     try:
-        for i, node in enumerate(man["nodes"]):
+        for i, node in enumerate(man["nodes"]):  # noqa: B007 (i names the entry in the error below)
             nid = int(node["id"])
             fdesc = node["features"]
             kw: dict[str, Any] = {}
