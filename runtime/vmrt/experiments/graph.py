@@ -13,7 +13,9 @@ and the paper's procedure, as in experiment 1.
   the candidate with the shorter eq. (1) path to ``north:end`` in (b), to ``middle:end`` in
   (c). The starts are found by a search over a grid of poses (the first that shows the case).
 - **200 random starts** within 0.7 m of a key image (the paper's working radius), heading
-  within 30 degrees, each with a random target reachable from the nearest key image.
+  within 30 degrees, each with a random target reachable from the nearest key image and at
+  least 4 key images after it (the memory's edges are directed: a target just behind the
+  key image the robot localizes on cannot be reached).
   Success: localized on a key image that is forward or backward along its own branch
   (experiment 1's criterion) with the start within 1 m of that branch, and a path to the
   target.
@@ -51,6 +53,7 @@ BRANCHES = "trunk,north,middle,south,weave"
 N_RANDOM = 200
 RANDOM_RADIUS_M = 0.7
 HEADING_DEG = 30.0
+MIN_TARGET_HOPS = 4  # a random start's target: at least this many key images after the nearest one
 
 
 def memory_folder(ctx: Context) -> Path:
@@ -163,20 +166,28 @@ def random_starts(ctx: Context, mem, locs, sim, cam, world, geos, n: int, tick) 
         if not world.is_free(pose[0], pose[1], 0.35):
             continue
         near = ids[int(np.argmin(np.linalg.norm(xy - c, axis=1)))]
-        reach = sorted(nx.descendants(mem.graph, near) | {near})
+        hops = nx.single_source_shortest_path_length(mem.graph, near)
+        reach = sorted(k for k, h in hops.items() if h >= MIN_TARGET_HOPS)
+        if not reach:
+            continue  # at the end of a branch: no target ahead
         target = int(reach[int(rng.integers(len(reach)))])
         img, T = sim.render_at(*pose)
         row = {"pose": pose, "target": target, "nearest": near}
         for name, loc in locs.items():
             r = loc.localize(img, target=target)
-            ok = False
+            why = "not localized"
             if r.key_id is not None:
                 geo = geos[mem.key(r.key_id).branch]
                 q = T[:2, 3]
-                s_q = geo.project(q)
-                on = float(np.min(np.linalg.norm(geo.xy - q, axis=1))) <= REACH_M + RANDOM_RADIUS_M
-                ok = on and classify(geo, s_q, r.key_id) != "failure" and planner.plan(r.key_id, target).found
-            row[name] = {"key": r.key_id, "rule": r.rule, "ok": bool(ok), "ms": r.timings_ms["total"]}
+                near_branch = float(np.min(np.linalg.norm(geo.xy - q, axis=1))) <= REACH_M + RANDOM_RADIUS_M
+                if not near_branch or classify(geo, geo.project(q), r.key_id) == "failure":
+                    why = "wrong key image"
+                elif not planner.plan(r.key_id, target).found:
+                    other = mem.key(r.key_id).branch != mem.key(near).branch
+                    why = "on another branch, no path to the target" if other else "no path to the target"
+                else:
+                    why = ""
+            row[name] = {"key": r.key_id, "rule": r.rule, "ok": not why, "why": why, "ms": r.timings_ms["total"]}
         rows.append(row)
         tick()
     return rows
@@ -266,9 +277,12 @@ def _result(ctx: Context, mem, geos, cases, randoms, planning, head) -> Result:
             head[f"random_success_pct_{name}"] = pct(ok, len(randoms))
             head[f"random_rules_{name}"] = dict(Counter(r[name]["rule"] for r in randoms))
             head[f"random_median_ms_{name}"] = float(np.median([r[name]["ms"] for r in randoms]))
+            why = Counter(r[name]["why"] for r in randoms if r[name]["why"])
+            head[f"random_failures_{name}"] = dict(why)
             rows.append([f"{len(randoms)} random starts < {RANDOM_RADIUS_M:g} m, {name}",
-                         f"{pct(ok, len(randoms)):.1f} % success, median {head[f'random_median_ms_{name}']:.0f} ms; "
-                         f"rules {head[f'random_rules_{name}']}", "-"])
+                         f"{pct(ok, len(randoms)):.1f} % success (failures: "
+                         f"{', '.join(f'{n} {w}' for w, n in why.most_common()) or 'none'}), median "
+                         f"{head[f'random_median_ms_{name}']:.0f} ms; rules {head[f'random_rules_{name}']}", "-"])
     head["planning"] = planning
     if planning["case"] == "differ":
         plan_text = (f"eq. (1) and beta = 0 differ on {planning['differ']} of {planning['pairs']} pairs; drawn: "

@@ -98,7 +98,7 @@ def plans(ctx: Context, geo: PathGeometry, world, cam: np.ndarray) -> list[Plan]
     i_leg = _index_at_remaining(geo, LEG_M)
     leg = _start_near(geo, i_leg, -0.4, 10.0, cam)
     for stack in ("pbvs+mpc", "ibvs+mpc", "pbvs+placo"):
-        out.append(Plan(f"leg {stack}", stack, leg, end, -0.4, 10.0, f"leg {stack}"))
+        out.append(Plan(f"leg {stack}", stack, leg, end, 0.4, 10.0, f"leg {stack}"))
     rng = np.random.default_rng(ctx.seed)
     last = int(np.searchsorted(geo.s, geo.length - LEG_M))  # a start leaves at least LEG_M to go
     starts = []
@@ -119,8 +119,8 @@ def plans(ctx: Context, geo: PathGeometry, world, cam: np.ndarray) -> list[Plan]
 
 def _memory(ctx: Context):
     """The memory folder, the extra overrides that point a session at it, and the world name."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import load_config
+    from vmrt_sim.taught_memory import ensure_memory
 
     if ctx.quick:
         from .common import taught_memory
@@ -156,6 +156,8 @@ def run(ctx: Context) -> Result:
             config, _label, sim_mode = STACKS[p.stack]
             sets = [*memory_sets, f"sim.params.start=[{p.start[0]:.4f},{p.start[1]:.4f},{p.start[2]:.4f}]",
                     f'mission.params.target="{p.target}"', *p.extra]
+            if any(e.startswith("servoing.plugin=") for e in p.extra):  # another plugin: its params anew
+                sets.append(f"servoing.params.memory={folder}")
             desc = f"navigation: {p.name} ({sim_mode}) {k + 1}/{len(todo)}"
             bar.update(task, description=desc)
             run_ = vmrt_up(CONFIGS / config, sets, ctx.work / p.name.replace(" ", "_").replace("+", "-"),
@@ -182,6 +184,7 @@ def _row(p: Plan, r, mem, geo: PathGeometry) -> dict:
     return {"name": p.name, "stack": p.stack, "group": p.group, "sim": STACKS[p.stack][2],
             "start": [round(v, 4) for v in p.start], "offset_m": p.offset_m, "heading_deg": p.heading_deg,
             "target": p.target, "outcome": rep.get("outcome") or ("timeout" if r.exit_code is None else "no report"),
+            "text": rep.get("text") or "",
             "exit_code": r.exit_code, "final_position_error_m": rep.get("final_position_error_m"),
             "final_heading_error_deg": rep.get("final_heading_error_deg"), "path": path, "key_images": len(path),
             "path_length_m": length, "recoveries": len(rep.get("recoveries") or []), "falls": falls,
@@ -254,13 +257,16 @@ def _result(ctx: Context, rows: list[dict], mem, geo, todo) -> Result:
     label = {"fig5": "PBVS + our MPC, Fig. 5 path", **{f"leg {s}": f"{STACKS[s][1]}, last leg" for s in STACKS},
              "pbvs kinematic": STACKS["pbvs kinematic"][1], "ibvs kinematic": STACKS["ibvs kinematic"][1]}
     table_rows, head = [], {"runs": rows, "groups": {}}
+    failures = []
     for g, rs in groups.items():
-        pos, head_err = _stats([r["final_position_error_m"] for r in rs]), _stats([r["final_heading_error_deg"]
-                                                                                    for r in rs])
-        arrived = sum(r["outcome"] == "arrived" for r in rs)
-        t_goal = _stats([r["time_to_goal_s"] for r in rs])[0]
-        kis = [r["key_images"] for r in rs]
-        lens = [r["path_length_m"] for r in rs]
+        ok = [r for r in rs if r["outcome"] == "arrived"]  # the errors and times of the runs that arrived
+        pos, head_err = _stats([r["final_position_error_m"] for r in ok]), _stats([r["final_heading_error_deg"]
+                                                                                    for r in ok])
+        arrived = len(ok)
+        t_goal = _stats([r["time_to_goal_s"] for r in ok])[0]
+        kis = [r["key_images"] for r in ok] or [0]
+        lens = [r["path_length_m"] for r in ok] or [0.0]
+        failures += [r for r in rs if r["outcome"] != "arrived"]
         within = sum((r["final_position_error_m"] or math.inf) < PAPER["navigation_final_error_m"] for r in rs)
         head["groups"][g] = {"runs": len(rs), "arrived": arrived, "within_10cm": within,
                              "position_error_m_median": pos[0], "position_error_m_max": pos[1],
@@ -272,7 +278,8 @@ def _result(ctx: Context, rows: list[dict], mem, geo, todo) -> Result:
         table_rows.append([label.get(g, g), rs[0]["sim"], len(rs),
                            f"{min(off):.2f}-{max(off):.2f}" if len(off) > 1 else f"{off[0]:.2f}",
                            f"{int(np.median(kis))} / {np.median(lens):.1f}", f"{arrived}/{len(rs)}",
-                           f"{100 * pos[0]:.1f} / {100 * pos[1]:.1f}", f"{head_err[0]:.2f} / {head_err[1]:.2f}",
+                           f"{100 * pos[0]:.1f} / {100 * pos[1]:.1f}" if ok else "-",
+                           f"{head_err[0]:.2f} / {head_err[1]:.2f}" if ok else "-",
                            head["groups"][g]["falls"], head["groups"][g]["recoveries"], t_goal,
                            head["groups"][g]["wall_s"] / 60])
     table_rows.append(["paper: PBVS, Nao, real corridor", "real robot", 1, "-", f"{PAPER['navigation_key_images']} / "
@@ -280,6 +287,10 @@ def _result(ctx: Context, rows: list[dict], mem, geo, todo) -> Result:
     table = md_table(["run", "simulator", "starts", "off the path m", "key images / m (median)", "arrived",
                       "final position error cm (median / max)", "heading error deg (median / max)", "falls",
                       "recoveries", "time to goal s (median)", "wall min"], table_rows, "llrrrrrrrrrr")
+    if failures:
+        table += "\n\nNot arrived: " + "; ".join(f"{r['name']} ({r['outcome']}: {r['text'] or 'no report'})"
+                                                  for r in failures) + "."
+    head["failures"] = [{"name": r["name"], "outcome": r["outcome"], "text": r["text"]} for r in failures]
     note = ("Every run is `vmrt up` with all stages as processes. Dynamic walking costs 2-4 min of wall time per "
             "run on this machine, so the distribution over random starts is measured on the kinematic base "
             "(holonomic, with the gait sway), and dynamic walking on the Fig. 5 path and on one leg per stack.")
@@ -326,9 +337,9 @@ def _fig5(ctx: Context, r: dict, mem, geo: PathGeometry, rows: list[dict]):
                    linewidths=0.4, zorder=3)
     ax.scatter([], [], c="tab:green", marker=">", edgecolors="k", label=f"key images of the path ({len(path)})")
     if len(cam):
-        ax.plot(cam[:, 0], cam[:, 1], c="m", lw=1.6, zorder=4, label="camera (ground truth)")
+        ax.plot(cam[:, 0], cam[:, 1], c="m", lw=2.2, alpha=0.7, zorder=4, label="camera (ground truth)")
     if len(com):
-        ax.plot(com[:, 1], com[:, 2], c="tab:blue", lw=1.0, ls="--", zorder=4, label="CoM (URDF mass model)")
+        ax.plot(com[:, 1], com[:, 2], c="tab:blue", lw=0.8, zorder=5, label="CoM (URDF mass model)")
     x0, y0, yaw0 = r["start"]
     ax.scatter([x0], [y0], s=120, c="r", marker=MarkerStyle(">").rotated(rad=yaw0), edgecolors="k", zorder=6,
                label="start")
@@ -398,7 +409,7 @@ def _fig_errors(ctx: Context, rows: list[dict], geo: PathGeometry):
         if len(tr):
             ax.plot(tr[:, 0], tr[:, 1], c=c, lw=1.0, label=lab)
             ax.scatter([tr[0, 0]], [tr[0, 1]], c=c, s=14, marker="o")
-        if r["final_position_error_m"] is not None:
+        if r["outcome"] == "arrived" and r["final_position_error_m"] is not None:
             bx.scatter([100 * r["final_position_error_m"]], [r["final_heading_error_deg"]], c=c, s=28, label=lab,
                        edgecolors="k", linewidths=0.3)
     ax.set_aspect("equal", adjustable="datalim")
@@ -410,6 +421,8 @@ def _fig_errors(ctx: Context, rows: list[dict], geo: PathGeometry):
     bx.set_ylabel("final heading error (deg)")
     bx.grid(alpha=0.3)
     bx.legend(fontsize=7)
-    bx.set_title("final errors against the target key image's taught pose", fontsize=9)
+    failed = sum(r["outcome"] != "arrived" for r in rows)
+    bx.set_title("final errors against the target key image's taught pose"
+                 + (f"\n(arrived runs; {failed} not arrived, not drawn)" if failed else ""), fontsize=9)
     fig.tight_layout()
     return save_png(fig, ctx.folder / "fig5_runs.png", width=1200)
