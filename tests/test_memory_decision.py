@@ -113,3 +113,98 @@ def test_configured_mu_reaches_the_constant_plane_step():
         assert (dec.rule, dec.key_id) == (rule, key)
     # and line 3 with the same mu: nothing has more than 12 matches
     assert not Localizer(mem, LocalizerParams(mu=12, mode="exhaustive")).localize(features=f_cur).localized
+
+
+# -- beyond the paper: the acceptance test, the forward set's ratio, the chain walk -------------
+def _p(k, n, direction, conf=0.9, dist=0.5):
+    return PairResult(k, n, direction, dist, confidence=conf)
+
+
+def test_unconfident_pairs_are_not_kept():
+    pairs = [_p(0, 200, -1, conf=0.2), _p(1, 40, +1, conf=0.1)]
+    d = select_key_image(pairs, mu=8, same_branch=same, closest=no_plane, path_cost=None, min_confidence=0.5)
+    assert not d.localized and d.rule == "not_localized"
+    d = select_key_image(pairs, mu=8, same_branch=same, closest=no_plane, path_cost=None)  # the paper: mu alone
+    assert d.key_id == 1
+    pairs[1] = _p(1, 40, +1, conf=0.6)
+    d = select_key_image(pairs, mu=8, same_branch=same, closest=no_plane, path_cost=None, min_confidence=0.5)
+    assert d.key_id == 1 and d.rule == "single_candidate"
+
+
+def test_a_weak_forward_candidate_does_not_beat_a_strong_backward_one():
+    pairs = [_p(0, 200, -1), _p(1, 40, +1), _p(2, 150, -1)]
+    # the paper: any forward key image first
+    assert select_key_image(pairs, mu=8, same_branch=same, closest=no_plane, path_cost=None).key_id == 1
+    calls = []
+
+    def closest(a, b):
+        calls.append((a, b))
+        return (0.3, 0.6)
+
+    d = select_key_image(pairs, mu=8, same_branch=same, closest=closest, path_cost=None, forward_ratio=0.5)
+    assert d.direction_set == "backward" and d.key_id == 0 and calls == [(0, 2)]
+    # a forward key image with half the best's matches or more stays first
+    pairs[1] = _p(1, 100, +1)
+    d = select_key_image(pairs, mu=8, same_branch=same, closest=no_plane, path_cost=None, forward_ratio=0.5)
+    assert d.key_id == 1 and d.direction_set == "forward"
+
+
+def _walk_world(dists, directions, kept=None):
+    """A chain 0 -> 1 -> 2 -> 3 -> 4 of one branch; dists: true constant-plane distance per key
+    image; directions: t_pm per key image; kept: key images that pass the acceptance test."""
+    kept = set(dists) if kept is None else kept
+    pairs = {k: _p(k, 100 - 10 * abs(k - 3), directions[k], conf=0.9 if k in kept else 0.1) for k in dists}
+    asked = []
+
+    def pair_of(k):
+        asked.append(k)
+        return pairs[k]
+
+    def toward(k, direction):
+        nb = k - 1 if direction > 0 else k + 1
+        return [nb] if nb in dists else []
+
+    return list(pairs.values()), pair_of, toward, (lambda a, b: (dists[a], dists[b])), asked
+
+
+def test_the_chain_walk_moves_to_closer_neighbours_of_the_same_direction():
+    # the decided key image 3 is ahead; 2 and 1 are ahead too and closer, 0 is behind
+    dists = {0: 0.4, 1: 0.3, 2: 0.6, 3: 0.9, 4: 1.2}
+    dirs = {0: -1, 1: +1, 2: +1, 3: +1, 4: +1}
+    pairs, pair_of, toward, closest, asked = _walk_world(dists, dirs)
+    top = [p for p in pairs if p.key_id in (3, 4)]
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
+                         walk_steps=3, toward=toward, pair_of=pair_of, backward_factor=0.5)
+    assert d.key_id == 1 and d.rule == "chain_closer" and d.walked == (2, 1) and d.direction_set == "forward"
+    assert asked == [2, 1, 0]  # 0 is behind and not closer by the factor 0.5: the walk stops at 1
+    # without the walk: Algorithm 2's pick among the two candidates
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5)
+    assert d.key_id == 3 and d.rule == "same_branch_closest"
+    # at most walk_steps steps
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
+                         walk_steps=1, toward=toward, pair_of=pair_of, backward_factor=0.5)
+    assert d.key_id == 2 and d.walked == (2,)
+
+
+def test_the_chain_walk_crosses_to_a_much_closer_backward_key_image_and_stops():
+    dists = {0: 0.5, 1: 0.1, 2: 0.6, 3: 0.9, 4: 1.2}
+    dirs = {0: -1, 1: -1, 2: +1, 3: +1, 4: +1}
+    pairs, pair_of, toward, closest, _ = _walk_world(dists, dirs)
+    top = [p for p in pairs if p.key_id in (3, 4)]
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
+                         walk_steps=3, toward=toward, pair_of=pair_of, backward_factor=0.5)
+    assert d.key_id == 1 and d.walked == (2, 1) and d.direction_set == "backward"
+    # not closer by the factor: stays forward
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
+                         walk_steps=3, toward=toward, pair_of=pair_of, backward_factor=0.1)
+    assert d.key_id == 2 and d.direction_set == "forward"
+
+
+def test_the_chain_walk_skips_neighbours_that_fail_the_acceptance_test():
+    dists = {0: 0.4, 1: 0.3, 2: 0.6, 3: 0.9, 4: 1.2}
+    dirs = {0: -1, 1: +1, 2: +1, 3: +1, 4: +1}
+    pairs, pair_of, toward, closest, _ = _walk_world(dists, dirs, kept={1, 3, 4})
+    top = [p for p in pairs if p.key_id in (3, 4)]
+    d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
+                         walk_steps=3, toward=toward, pair_of=pair_of, backward_factor=0.5)
+    assert d.key_id == 3 and d.walked == ()  # 2 is not accepted: the walk does not pass it

@@ -3,19 +3,34 @@
 Two layers:
 
 - :func:`select_key_image`: the decision logic of Algorithm 2 (lines 3 and 11-29) over
-  precomputed pair results D[j] (matches, direction t_pm, distance ||t||), with the
-  constant-plane distances and the path costs given as callables. Pure, testable on
-  synthetic data.
-- :class:`Localizer`: the whole algorithm on an image: extract features, (optionally)
-  shortlist key images by retrieval, match + homography + decomposition per key image
-  (lines 1-10), then :func:`select_key_image`.
+  precomputed pair results D[j] (matches, direction t_pm, distance ||t||, confidence), with
+  the constant-plane distances, the path costs and the chain neighbours given as callables.
+  Pure, testable on synthetic data.
+- :class:`Localizer`: the whole algorithm on an image: check the camera, extract features,
+  (optionally) shortlist key images by retrieval, match + homography + decomposition per key
+  image (lines 1-10), then :func:`select_key_image`.
 
 Conventions: a = current image / camera C, b = key image / camera C*; t_a_b is the
 position of C*'s centre in C's frame divided by a plane distance (``vmrt.vision``), so
 t_z > 0 means the key image was taken ahead of the robot (direction t_pm = +1, "forward").
-Beyond the paper: ``coincident_distance`` counts a key image whose ||t|| is below it as
-forward whatever the sign of t_z, since at (almost) the same pose the sign of t_z is
-noise and the key image the robot stands on is the best localization there is.
+
+Beyond the paper (all of it off with ``LocalizerParams(acceptance=False)``, which with
+``mode="exhaustive", lazy=False`` is Algorithm 2 as written):
+
+- ``coincident_distance``: a key image whose ||t|| is below it counts as forward whatever the
+  sign of t_z (at the same pose the sign is noise);
+- the acceptance test: a pair that passed mu is kept only if its confidence (a logistic model
+  of the evidence of the comparison, :class:`AcceptanceModel`, fitted on the tuning worlds of
+  ``tools/bench_localization_robustness.py``) reaches ``min_confidence``; nothing kept is "not
+  localized";
+- a forward key image joins the forward set only with at least ``forward_ratio`` times the
+  matches of the best kept key image (a weak forward candidate does not beat a strong
+  backward one);
+- the chain walk: from the decided key image, at most ``walk_steps`` steps along its branch
+  towards the robot while the constant virtual plane puts the neighbour closer (a backward
+  neighbour only when it is closer by ``backward_factor``).
+
+docs/memory.md says why each is there and what it is measured to do.
 """
 
 from __future__ import annotations
@@ -23,7 +38,7 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any, Literal
 
 import numpy as np
@@ -40,8 +55,95 @@ RULES = (
     "same_branch_most_matches",  # lines 20-24 fallback: constant plane not computable
     "different_branch_shortest_path",  # lines 25-28: shorter eq. (1) path to the target
     "different_branch_most_matches",   # lines 25-28 without a target / both unreachable
-    "not_localized",             # no key image with more than mu matches
+    "chain_closer",              # beyond the paper: a chain neighbour of the decided key image is closer
+    "not_localized",             # no key image with more than mu matches (and, with acceptance, confident)
 )
+
+
+# -- the evidence of one comparison and the acceptance model ------------------------------
+COVERAGE_GRID = (8, 6)  # cells across x down of the key image in which matches are counted
+
+
+@dataclass(frozen=True)
+class PairEvidence:
+    """How much a comparison (current image against one key image) can be trusted.
+
+    Attributes:
+        n_candidates: ratio-tested, cross-checked matches before the epipolar check.
+        n_key: features of the key image.
+        coverage: share of the key image's ``COVERAGE_GRID`` cells holding a verified match.
+        off_axis: rotation about axes other than the camera's vertical, |(theta_u_x, theta_u_z)|
+            (rad): a robot on flat ground turns about the vertical only.
+        t_vertical: |t_y| / ||t||: the key camera above or below the current one (0: level).
+        log_cond: log of the condition number of the Euclidean homography K^-1 H K.
+    """
+
+    n_candidates: int
+    n_key: int
+    coverage: float
+    off_axis: float
+    t_vertical: float
+    log_cond: float
+
+
+@dataclass(frozen=True)
+class AcceptanceModel:
+    """confidence = 1 / (1 + exp(-(bias + sum_i weight_i x_i))) over the features of
+    :meth:`features` (a logistic model; ``tools/bench_localization_robustness.py --calibrate``
+    fits it on the tuning worlds and prints the literal to paste here)."""
+
+    weights: tuple[tuple[str, float], ...]
+    bias: float
+    fitted_on: str = ""
+
+    FEATURES = ("log_matches", "key_fraction", "inlier_ratio", "coverage", "off_axis", "t_vertical", "log_cond")
+
+    @staticmethod
+    def features(n_matches: int, ev: PairEvidence) -> dict[str, float]:
+        return {
+            "log_matches": math.log(max(n_matches, 1)),
+            "key_fraction": n_matches / max(ev.n_key, 1),
+            "inlier_ratio": n_matches / max(ev.n_candidates, n_matches, 1),
+            "coverage": ev.coverage,
+            "off_axis": ev.off_axis,
+            "t_vertical": ev.t_vertical,
+            "log_cond": ev.log_cond,
+        }
+
+    def confidence(self, n_matches: int, ev: PairEvidence) -> float:
+        x = self.features(n_matches, ev)
+        z = self.bias + sum(w * x[name] for name, w in self.weights)
+        return 1.0 / (1.0 + math.exp(-z)) if z > -700 else 0.0
+
+
+#: the shipped acceptance model (``--calibrate`` of tools/bench_localization_robustness.py)
+ACCEPTANCE = AcceptanceModel(
+    weights=(("log_matches", 0.852), ("key_fraction", 1.523), ("inlier_ratio", 5.569), ("coverage", 1.508),
+             ("off_axis", -0.93), ("t_vertical", -3.312), ("log_cond", -0.784)),
+    bias=-4.344,
+    fitted_on="provisional",
+)
+
+
+def pair_evidence(pts_b: np.ndarray, n_candidates: int, n_key: int, key_size: tuple[int, int],
+                  H_a_b: np.ndarray, K: np.ndarray, theta_u: np.ndarray, t_a_b: np.ndarray) -> PairEvidence:
+    """The evidence of a comparison from its verified matches (key-image pixels ``pts_b``),
+    its homography and its decomposition."""
+    nx, ny = COVERAGE_GRID
+    w, h = max(int(key_size[0]), 1), max(int(key_size[1]), 1)
+    cx = np.clip((pts_b[:, 0] * (nx / w)).astype(np.int64), 0, nx - 1)
+    cy = np.clip((pts_b[:, 1] * (ny / h)).astype(np.int64), 0, ny - 1)
+    coverage = len(np.unique(cy * nx + cx)) / (nx * ny)
+    He = np.linalg.solve(K, H_a_b @ K)  # K^-1 H K
+    s = np.linalg.svd(He, compute_uv=False)
+    log_cond = float(math.log(s[0] / s[2])) if s[2] > 1e-12 * s[0] else 50.0
+    nt = float(np.linalg.norm(t_a_b))
+    return PairEvidence(
+        n_candidates=int(n_candidates), n_key=int(n_key), coverage=float(coverage),
+        off_axis=float(math.hypot(theta_u[0], theta_u[2])),
+        t_vertical=abs(float(t_a_b[1])) / nt if nt > 1e-9 else 0.0,
+        log_cond=log_cond,
+    )
 
 
 @dataclass(frozen=True)
@@ -56,6 +158,9 @@ class PairResult:
         distance: ||t|| (line 7), up to the plane-distance scale; nan if not computed.
         t_a_b: translation of the decomposition, or None.
         theta_u_y: rotation about the camera's vertical axis (rad), or nan.
+        n_candidates: tentative matches before the epipolar check (0 when not known).
+        evidence: the acceptance test's evidence (with the homography), or None.
+        confidence: the acceptance model's confidence in this pair (with the homography), or nan.
     """
 
     key_id: int
@@ -64,6 +169,9 @@ class PairResult:
     distance: float = math.nan
     t_a_b: tuple[float, float, float] | None = None
     theta_u_y: float = math.nan
+    n_candidates: int = 0
+    evidence: PairEvidence | None = None
+    confidence: float = math.nan
 
 
 @dataclass(frozen=True)
@@ -76,6 +184,7 @@ class Decision:
     candidates: tuple[int, ...]
     constant_plane_distances: dict[int, float] | None = None
     path_costs: dict[int, float] | None = None
+    walked: tuple[int, ...] = ()  # the chain walk: the key images it moved through, in order
 
     @property
     def localized(self) -> bool:
@@ -93,6 +202,14 @@ def classify_direction(t_a_b: Sequence[float], coincident_distance: float = 0.0)
     return 1 if t[2] > 0 else -1
 
 
+def is_kept(p: PairResult, mu: int, min_confidence: float | None) -> bool:
+    """Line 3 (more than mu matches, a homography computed) and, with ``min_confidence``, the
+    acceptance test."""
+    if p.n_matches <= mu or p.direction == 0:
+        return False
+    return min_confidence is None or (p.confidence >= min_confidence)
+
+
 def select_key_image(
     pairs: Sequence[PairResult],
     *,
@@ -100,6 +217,12 @@ def select_key_image(
     same_branch: Callable[[int, int], bool],
     closest: Callable[[int, int], tuple[float, float] | None],
     path_cost: Callable[[int], float] | None,
+    min_confidence: float | None = None,
+    forward_ratio: float = 0.0,
+    walk_steps: int = 0,
+    toward: Callable[[int, int], list[int]] | None = None,
+    pair_of: Callable[[int], PairResult] | None = None,
+    backward_factor: float = 0.0,
 ) -> Decision:
     """Algorithm 2, lines 3 and 11-29, over precomputed D.
 
@@ -111,18 +234,41 @@ def select_key_image(
             (lines 21-23), or None when that is not possible.
         path_cost: key id -> eq. (1) cost of its shortest path to the target image
             (lines 26-27; inf if unreachable), or None when no target is given.
+        min_confidence: beyond the paper, the acceptance test: also keep only pairs with at
+            least this confidence (None: line 3 alone).
+        forward_ratio: a forward key image joins the forward set (line 11) only with at least
+            this share of the matches of the best kept key image (0: the paper, any).
+        walk_steps, toward, pair_of, backward_factor: the chain walk after the decision:
+            ``toward(k, direction)`` lists the chain neighbours of k towards the robot (its
+            predecessors for a forward k, successors for a backward one), ``pair_of(k)`` is
+            D[k] (computed on demand); the decided key image is replaced by such a neighbour
+            while the neighbour is kept, the constant plane puts it closer, and at most
+            ``walk_steps`` times; a neighbour in the other direction only if it is closer by
+            the factor ``backward_factor`` (0: never), and the walk stops there.
     """
-    kept = [p for p in pairs if p.n_matches > mu and p.direction != 0]
+    kept = [p for p in pairs if is_kept(p, mu, min_confidence)]
     if not kept:
         return Decision(None, "not_localized", None, ())
-    forward = [p for p in kept if p.direction > 0]   # line 11
+    n_best = max(p.n_matches for p in kept)
+    forward = [p for p in kept if p.direction > 0 and p.n_matches >= forward_ratio * n_best]  # line 11
     backward = [p for p in kept if p.direction < 0]  # line 12
     chosen, which = (forward, "forward") if forward else (backward, "backward")  # lines 13-16
     # selectTwoCandidates (line 19): the two with the most matches; ties -> lower id.
     ranked = sorted(chosen, key=lambda p: (-p.n_matches, p.key_id))
     if len(ranked) == 1:
-        return Decision(ranked[0].key_id, "single_candidate", which, (ranked[0].key_id,))
-    c1, c2 = ranked[0].key_id, ranked[1].key_id
+        dec = Decision(ranked[0].key_id, "single_candidate", which, (ranked[0].key_id,))
+    else:
+        dec = _most_similar(ranked[0].key_id, ranked[1].key_id, which, same_branch, closest, path_cost)
+    if walk_steps > 0 and toward is not None and pair_of is not None:
+        dec = _walk(dec, walk_steps, toward, pair_of, closest, backward_factor, mu, min_confidence)
+    return dec
+
+
+def _most_similar(c1: int, c2: int, which: Literal["forward", "backward"],
+                  same_branch: Callable[[int, int], bool],
+                  closest: Callable[[int, int], tuple[float, float] | None],
+                  path_cost: Callable[[int], float] | None) -> Decision:
+    """selectMostSimilar, lines 20-28, for the two candidates c1 (most matches) and c2."""
     if same_branch(c1, c2):  # lines 20-24
         d = closest(c1, c2)
         if d is None or not all(math.isfinite(x) for x in d):
@@ -140,30 +286,81 @@ def select_key_image(
     return Decision(pick, "different_branch_shortest_path", which, (c1, c2), path_costs=costs)
 
 
+def _walk(dec: Decision, steps: int, toward: Callable[[int, int], list[int]],
+          pair_of: Callable[[int], PairResult], closest: Callable[[int, int], tuple[float, float] | None],
+          backward_factor: float, mu: int, min_confidence: float | None) -> Decision:
+    """The chain walk of :func:`select_key_image` (beyond the paper)."""
+    pick, which = dec.key_id, dec.direction_set
+    assert pick is not None and which is not None
+    walked: list[int] = []
+    dists = dict(dec.constant_plane_distances or {})
+    for _ in range(steps):
+        step = None
+        for nb in toward(pick, 1 if which == "forward" else -1):
+            p = pair_of(nb)
+            if not is_kept(p, mu, min_confidence):
+                continue
+            d = closest(pick, nb)
+            if d is None or not all(math.isfinite(x) for x in d):
+                continue
+            same = (p.direction > 0) == (which == "forward")
+            if d[1] < (1.0 if same else backward_factor) * d[0]:
+                step = (nb, same, d)
+                break
+        if step is None:
+            break
+        nb, same, d = step
+        dists[pick], dists[nb] = float(d[0]), float(d[1])
+        walked.append(nb)
+        pick = nb
+        if not same:
+            which = "backward" if which == "forward" else "forward"
+            break
+    if not walked:
+        return dec
+    return replace(dec, key_id=pick, rule="chain_closer", direction_set=which,  # type: ignore[arg-type]
+                   constant_plane_distances=dists, walked=tuple(walked))
+
+
+def verified_matches(fa: Any, fb: Any, ratio: float = 0.8) -> tuple[int, Any]:
+    """(tentative match count, verified matches) of ``vmrt.vision.matching``: ratio test and
+    cross-check, then the epipolar check (never raises for degenerate correspondences: those
+    give no matches)."""
+    from vmrt.vision.matching import candidate_matches, verify_epipolar
+
+    cand = candidate_matches(fa, fb, ratio=ratio, cross_check=True)
+    return cand.count, verify_epipolar(cand)
+
+
 def safe_match(fa: Any, fb: Any, ratio: float = 0.8) -> Any:
     """``vmrt.vision.matching.match_features`` (verified matches; never raises for
     degenerate correspondences: those give no matches)."""
-    from vmrt.vision.matching import match_features
-
-    return match_features(fa, fb, ratio=ratio)
+    return verified_matches(fa, fb, ratio)[1]
 
 
 def compare_features(fa: Any, fb: Any, K: np.ndarray, *, key_id: int = -1, mu: int = 8,
                      ratio: float = 0.8, method: str = "virtual_plane",
-                     coincident_distance: float = 0.0, matches: Any | None = None) -> PairResult:
+                     coincident_distance: float = 0.0, matches: Any | None = None,
+                     n_candidates: int | None = None,
+                     model: AcceptanceModel | None = None) -> PairResult:
     """Algorithm 2, lines 2-8, for image a (current) against image b (key image ``key_id``).
 
     Matches (verified), and when there are more than ``mu``: the homography H_a_b, its
-    decomposition, the direction t_pm and the distance ||t||. Also used between two key
-    images to measure an edge (n_matches and theta_u_y of eq. 1). ``matches``: the
-    already computed ``match_features(fa, fb)``, to skip matching.
+    decomposition, the direction t_pm and the distance ||t||, with the evidence of the
+    comparison and, given an acceptance ``model``, its confidence. Also used between two key
+    images to measure an edge (n_matches and theta_u_y of eq. 1). ``matches`` (and
+    ``n_candidates``): the already computed :func:`verified_matches`, to skip matching.
     """
     from vmrt.vision import decompose_homography, estimate_homography
 
-    m = matches if matches is not None else safe_match(fa, fb, ratio=ratio)
+    if matches is None:
+        n_candidates, m = verified_matches(fa, fb, ratio=ratio)
+    else:
+        m = matches
     n = int(m.count)
+    n_cand = int(n_candidates) if n_candidates is not None else n
     if n <= mu:
-        return PairResult(key_id, n)
+        return PairResult(key_id, n, n_candidates=n_cand)
     # estimate_homography returns None (never raises) for degenerate geometry, and an
     # estimate it returns is decomposable
     # two robust stages on purpose (docs/memory.md, "One or two robust stages"): the cheap
@@ -176,21 +373,99 @@ def compare_features(fa: Any, fb: Any, K: np.ndarray, *, key_id: int = -1, mu: i
         # image taken at the key image's pose): a planar fit still gives R and t ~ 0
         est = estimate_homography(m.pts_a, m.pts_b, K, method="planar")
     if est is None:
-        return PairResult(key_id, n)
+        return PairResult(key_id, n, n_candidates=n_cand)
     inl = np.asarray(est.inliers, dtype=bool)
     dec = decompose_homography(est.H_a_b, K, pts_a=m.pts_a[inl], pts_b=m.pts_b[inl])
     t = np.asarray(dec.t_a_b, dtype=float)
     if not np.all(np.isfinite(t)):
-        return PairResult(key_id, n)
+        return PairResult(key_id, n, n_candidates=n_cand)
+    theta_u = np.asarray(dec.theta_u, dtype=float)
+    ev = pair_evidence(m.pts_b, n_cand, len(fb), fb.image_size, est.H_a_b, np.asarray(K, float), theta_u, t)
     return PairResult(
         key_id, n,
         direction=classify_direction(t, coincident_distance),
         distance=float(np.linalg.norm(t)),
         t_a_b=(float(t[0]), float(t[1]), float(t[2])),
-        theta_u_y=float(np.asarray(dec.theta_u)[1]),
+        theta_u_y=float(theta_u[1]),
+        n_candidates=n_cand,
+        evidence=ev,
+        confidence=model.confidence(n, ev) if model is not None else math.nan,
     )
 
 
+# -- the camera check ------------------------------------------------------------------
+ASPECT_TOLERANCE = 0.01  # relative difference of width / height under which two images share an aspect ratio
+
+
+@dataclass(frozen=True)
+class Camera:
+    """The camera of a visual memory: intrinsics K (3x3, px) and image size (width, height)."""
+
+    K: np.ndarray
+    size: tuple[int, int]
+
+
+def memory_camera(memory: VisualMemory) -> Camera:
+    """The camera of the memory's key images (the most common K and size if they differ)."""
+    seen: dict[tuple, list] = {}
+    for k in memory:
+        size = (int(k.features.image_size[0]), int(k.features.image_size[1]))
+        entry = seen.setdefault((size, tuple(np.round(k.K, 6).ravel().tolist())), [0, Camera(k.K, size)])
+        entry[0] += 1
+    return max(seen.values(), key=lambda e: e[0])[1]
+
+
+def scaled_K(K: np.ndarray, sx: float, sy: float) -> np.ndarray:
+    """K of the same camera after its images are resized by (sx, sy) (pixel centres at integers)."""
+    out = np.array(K, dtype=np.float64)
+    out[0, 0], out[0, 1], out[0, 2] = K[0, 0] * sx, K[0, 1] * sx, (K[0, 2] + 0.5) * sx - 0.5
+    out[1, 1], out[1, 2] = K[1, 1] * sy, (K[1, 2] + 0.5) * sy - 0.5
+    return out
+
+
+def camera_map(size: tuple[int, int], K: np.ndarray | None, cam: Camera, where: str = "localize") -> np.ndarray | None:
+    """The 2x3 affine map from the pixels of an image of ``size`` (width, height) with
+    intrinsics ``K`` to the pixels of the memory's camera ``cam``; None when they are the same.
+
+    Without K the image is taken to come from the memory's camera at another resolution (its
+    K scaled). VmrtError (one line) for an empty image, or one whose aspect ratio is not the
+    memory's: another camera, which no rescaling makes comparable."""
+    w, h = int(size[0]), int(size[1])
+    W, H = cam.size
+    if w <= 0 or h <= 0:
+        raise VmrtError(f"{where}: empty image ({w} x {h} pixels)")
+    if abs(w * H - h * W) > ASPECT_TOLERANCE * w * H:
+        raise VmrtError(f"{where}: the image is {w} x {h} pixels, the memory's camera {W} x {H}: another aspect "
+                        f"ratio ({w / h:.3f} vs {W / H:.3f}); give images of the memory's camera or build a "
+                        "memory with this one")
+    K_img = scaled_K(cam.K, w / W, h / H) if K is None else np.asarray(K, dtype=np.float64)
+    if K_img.shape != (3, 3) or not np.all(np.isfinite(K_img)) or K_img[0, 0] <= 0 or K_img[1, 1] <= 0:
+        raise VmrtError(f"{where}: the image's intrinsics K must be a finite 3x3 matrix with fx, fy > 0")
+    A = (cam.K @ np.linalg.inv(K_img))[:2]  # pinhole to pinhole: pixels map affinely
+    if (w, h) == (W, H) and np.allclose(A, [[1, 0, 0], [0, 1, 0]], atol=1e-3):
+        return None
+    return A
+
+
+def rescale_image(image: np.ndarray, A: np.ndarray, cam: Camera) -> np.ndarray:
+    """The image seen through the memory's camera: resized to its size (area averaging when
+    shrinking), then, if the intrinsics differ by more than that, warped by the rest of A."""
+    import cv2
+
+    h, w = image.shape[:2]
+    W, H = cam.size
+    img = cv2.resize(image, (W, H), interpolation=cv2.INTER_AREA if W * H < w * h else cv2.INTER_LINEAR)
+    sx, sy = W / w, H / h
+    resize = np.array([[sx, 0.0, 0.5 * sx - 0.5], [0.0, sy, 0.5 * sy - 0.5]])
+    # rest = A o resize^-1, in the resized image's pixels
+    R = np.vstack([resize, [0, 0, 1]])
+    rest = (np.vstack([A, [0, 0, 1]]) @ np.linalg.inv(R))[:2]
+    if np.allclose(rest, [[1, 0, 0], [0, 1, 0]], atol=1e-3):
+        return img
+    return cv2.warpAffine(img, rest, (W, H), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT)
+
+
+# -- the localizer ---------------------------------------------------------------------
 @dataclass
 class LocalizerParams:
     """Parameters of :class:`Localizer`.
@@ -208,6 +483,18 @@ class LocalizerParams:
             best-ranked key images.
         lazy: compute homographies only as far as the decision needs (same result, see
             ``Localizer._compare_all``); False computes all, as the paper does.
+        acceptance: our additions to the decision (the module docstring): the acceptance
+            test, the forward set's ratio, the chain walk and ``coincident_distance``; False:
+            lines 3, 6 and 11-29 exactly as the paper writes them.
+        min_confidence: the acceptance test's threshold on a pair's confidence.
+        forward_ratio: share of the best kept key image's matches a forward key image needs to
+            join the forward set.
+        walk_steps: the chain walk's most steps towards the robot (0: no walk).
+        backward_factor: the walk takes a neighbour on the other side (backward from a forward
+            key image) only if the constant plane puts it at most this share as far.
+        views: retrieval mode: bag-of-words views per key image and query compared (1: the
+            whole image; 3: also its left and right parts, for a robot turned off the path).
+        model: the acceptance model (confidence of a pair).
     """
 
     mu: int = 8
@@ -220,6 +507,18 @@ class LocalizerParams:
     cost: CostParams = field(default_factory=CostParams)
     lazy: bool = True
     expand: int = 2
+    acceptance: bool = True
+    min_confidence: float = 0.5
+    forward_ratio: float = 0.5
+    walk_steps: int = 3
+    backward_factor: float = 0.5
+    views: int = 3
+    model: AcceptanceModel = field(default_factory=lambda: ACCEPTANCE)
+
+    @classmethod
+    def paper(cls, **overrides: Any) -> LocalizerParams:
+        """Algorithm 2 as published: every key image, every homography, none of our additions."""
+        return cls(**{"mode": "exhaustive", "lazy": False, "acceptance": False, **overrides})
 
 
 @dataclass
@@ -236,6 +535,10 @@ class LocalizationResult:
         shortlist: key images proposed by retrieval (None in exhaustive mode).
         target: the target key image given, or None.
         timings_ms: "extract", "retrieve", "verify", "decide", "total" (milliseconds).
+        confidence: the acceptance model's confidence in the chosen key image; when not
+            localized, the best confidence of any pair that passed mu (0 if none did).
+        walked: the key images the chain walk moved through (empty: it did not move).
+        rescaled_from: the query's (width, height) when it was rescaled to the memory's camera.
     """
 
     key_id: int | None
@@ -249,6 +552,9 @@ class LocalizationResult:
     target: int | None
     mode: str
     timings_ms: dict[str, float]
+    confidence: float = 0.0
+    walked: tuple[int, ...] = ()
+    rescaled_from: tuple[int, int] | None = None
 
     @property
     def localized(self) -> bool:
@@ -259,27 +565,27 @@ class LocalizationResult:
         d = asdict(self)
         d["localized"] = self.localized
         d["candidates"] = list(self.candidates)
+        d["walked"] = list(self.walked)
+        if d["rescaled_from"] is not None:
+            d["rescaled_from"] = list(d["rescaled_from"])
         for k in ("constant_plane_distances", "path_costs"):
             if d[k] is not None:  # JSON keys are strings; unreachable (inf) -> None
                 d[k] = {str(a): (b if math.isfinite(b) else None) for a, b in d[k].items()}
         for p in d["pairs"]:
             if p["t_a_b"] is not None:
                 p["t_a_b"] = list(p["t_a_b"])
-            for k in ("distance", "theta_u_y"):  # strict JSON: no NaN
+            for k in ("distance", "theta_u_y", "confidence"):  # strict JSON: no NaN
                 if not math.isfinite(p[k]):
                     p[k] = None
         return d
-
-
-def _nanfloat(x: Any) -> float:
-    return float(x) if x is not None else math.nan
 
 
 class Localizer:
     """localizeRobot (Algorithm 2) over one visual memory.
 
     ``index``: a retrieval index (``vmrt.memory.retrieval.BowIndex``) for mode
-    "retrieval"; built from the memory on first use when not given.
+    "retrieval"; built from the memory on first use when not given (or when it holds fewer
+    views than ``params.views``).
     """
 
     def __init__(self, memory: VisualMemory, params: LocalizerParams | None = None, *,
@@ -287,16 +593,28 @@ class Localizer:
         if len(memory) == 0:
             raise VmrtError("localize: the visual memory is empty")
         self.memory = memory
-        self.params = params or LocalizerParams()
-        if self.params.mode not in ("exhaustive", "retrieval"):
-            raise VmrtError(f"localize: mode must be 'exhaustive' or 'retrieval', got {self.params.mode!r}")
-        mu = self.params.mu
+        self.params = p = params or LocalizerParams()
+        if p.mode not in ("exhaustive", "retrieval"):
+            raise VmrtError(f"localize: mode must be 'exhaustive' or 'retrieval', got {p.mode!r}")
+        mu = p.mu
         if isinstance(mu, bool) or not isinstance(mu, int) or mu < 0:
             raise VmrtError(f"localize: mu must be a non-negative integer (more than mu matches needed), got {mu!r}")
+        for name, lo, hi in (("min_confidence", 0.0, 1.0), ("forward_ratio", 0.0, 1.0), ("backward_factor", 0.0, 1.0)):
+            v = getattr(p, name)
+            if not lo <= v <= hi:
+                raise VmrtError(f"localize: {name} must be in [{lo:g}, {hi:g}], got {v!r}")
+        if p.walk_steps < 0 or p.views not in (1, 3):
+            raise VmrtError(f"localize: walk_steps must be >= 0 and views 1 or 3, got {p.walk_steps!r}, {p.views!r}")
         self._extractor = extractor
-        self._index = index
-        self._planner = make_planner(self.params.planner, memory, self.params.cost)
+        self._index = index if index is None or getattr(index, "n_views", 1) >= p.views else None
+        self._planner = make_planner(p.planner, memory, p.cost)
         self._costs_to: dict[int, dict[int, float]] = {}
+        self.camera = memory_camera(memory)
+        # the decision's knobs: ours, or the paper's lines 3, 6 and 11-16 (acceptance off)
+        self._min_confidence = p.min_confidence if p.acceptance else None
+        self._forward_ratio = p.forward_ratio if p.acceptance else 0.0
+        self._walk_steps = p.walk_steps if p.acceptance else 0
+        self._coincident = p.coincident_distance if p.acceptance else 0.0
 
     # -- lazily built parts ------------------------------------------------------------
     @property
@@ -322,45 +640,68 @@ class Localizer:
         return self._costs_to[target].get(key_id, math.inf)
 
     # -- Algorithm 2, lines 2-8 ----------------------------------------------------------
-    def compare(self, fq: Any, key_id: int, matches: Any | None = None) -> PairResult:
-        """match, computeHomography, decomposeHomography, computeDirection/Distance."""
+    def compare(self, fq: Any, key_id: int, matches: tuple[int, Any] | None = None) -> PairResult:
+        """match, computeHomography, decomposeHomography, computeDirection/Distance, and the
+        evidence and confidence of the pair. ``matches``: its :func:`verified_matches`."""
         key = self.memory.key(key_id)
         p = self.params
+        n_cand, m = matches if matches is not None else (None, None)
         return compare_features(fq, key.features, key.K, key_id=key_id, mu=p.mu, ratio=p.ratio,
-                                method=p.homography_method,
-                                coincident_distance=p.coincident_distance, matches=matches)
+                                method=p.homography_method, coincident_distance=self._coincident,
+                                matches=m, n_candidates=n_cand, model=p.model)
 
-    def _compare_all(self, fq: Any, ids: Sequence[int],
-                     matches: dict[int, Any] | None = None) -> list[PairResult]:
+    def _kept(self, p: PairResult) -> bool:
+        return is_kept(p, self.params.mu, self._min_confidence)
+
+    def _compare_all(self, fq: Any, ids: Sequence[int], matches: dict[int, tuple[int, Any]] | None = None,
+                     computed: set[int] | None = None) -> dict[int, PairResult]:
         """Lines 1-10 over ``ids``; ``matches`` (if given) receives the verified matches.
 
-        With ``params.lazy`` the homographies are computed in decreasing order of matches
-        and stop once two forward key images are found: the decision (lines 11-29) only
-        looks at the two forward images with the most matches when there are two, so the
-        result is identical to computing all of them; unneeded ones keep direction 0.
+        With ``params.lazy`` the homographies are computed in decreasing order of matches and
+        only as far as the decision (lines 11-29) can still change: it looks at the two
+        forward key images with the most matches among those with at least ``forward_ratio``
+        of the best kept key image's matches, else at the two backward ones with the most;
+        so once two such forward ones are known, or the matches fall under that share with
+        one forward or two backward ones known, the rest cannot change it and keep
+        direction 0. The result is the one of computing all of them (the chain walk computes
+        what it needs itself). ``computed`` (if given) receives the key images compared.
         """
-        if matches is None:
-            matches = {}
+        matches = {} if matches is None else matches
+        computed = set() if computed is None else computed
         for k in ids:
-            matches[k] = safe_match(fq, self.memory.key(k).features, ratio=self.params.ratio)
+            matches[k] = verified_matches(fq, self.memory.key(k).features, ratio=self.params.ratio)
         if not self.params.lazy:
-            return [self.compare(fq, k, matches[k]) for k in ids]
-        counts = {k: int(m.count) for k, m in matches.items()}
-        out: dict[int, PairResult] = {k: PairResult(k, n) for k, n in counts.items()}
-        n_forward = 0
+            computed.update(ids)
+            return {k: self.compare(fq, k, matches[k]) for k in ids}
+        counts = {k: int(matches[k][1].count) for k in ids}
+        out = {k: PairResult(k, n, n_candidates=matches[k][0]) for k, n in counts.items()}
+        rho = self._forward_ratio
+        n_best: int | None = None
+        n_forward = n_backward = 0
         for k in sorted(ids, key=lambda k: (-counts[k], k)):
-            if counts[k] <= self.params.mu or n_forward >= 2:
+            n = counts[k]
+            if n <= self.params.mu or n_forward >= 2:
                 break
-            out[k] = self.compare(fq, k, matches[k])
-            n_forward += out[k].direction > 0
-        return [out[k] for k in ids]
+            if n_best is not None and n < rho * n_best and (n_forward >= 1 or n_backward >= 2):
+                break
+            out[k] = p = self.compare(fq, k, matches[k])
+            computed.add(k)
+            if not self._kept(p):
+                continue
+            if n_best is None:
+                n_best = n
+            if p.direction > 0 and n >= rho * n_best:
+                n_forward += 1
+            elif p.direction < 0:
+                n_backward += 1
+        return out
 
     def shortlist(self, features: Any) -> list[int]:
-        """Retrieval stage: the ``shortlist`` best bag-of-words key images, plus the graph
-        successors of the ``expand`` best (the key images just ahead of the robot, which
-        the forward preference of Algorithm 2 looks for, when retrieval ranks them lower
-        than the ones it stands by)."""
-        top = [k for k, _ in self.index.query(features, self.params.shortlist)]
+        """Retrieval stage: the ``shortlist`` best bag-of-words key images (over ``views``
+        views), plus the graph successors of the ``expand`` best (the key images just ahead of
+        the robot, which the forward preference of Algorithm 2 looks for, when retrieval ranks
+        them lower than the ones it stands by)."""
+        top = [k for k, _ in self.index.query(features, self.params.shortlist, views=self.params.views)]
         out = list(top)
         for k in top[: self.params.expand]:
             for nxt in sorted(self.memory.graph.successors(k)):
@@ -368,19 +709,27 @@ class Localizer:
                     out.append(nxt)
         return out
 
+    def chain_toward(self, key_id: int, direction: int) -> list[int]:
+        """The chain neighbours of a key image towards the robot: its chain predecessors when
+        it is ahead (direction +1), its chain successors when it is behind (-1)."""
+        g = self.memory.graph
+        if direction > 0:
+            return sorted(a for a in g.predecessors(key_id) if g.edges[a, key_id]["m"].kind == "chain")
+        return sorted(b for b in g.successors(key_id) if g.edges[key_id, b]["m"].kind == "chain")
+
     def constant_plane_distances(self, fq: Any, c1: int, c2: int,
                                  matches: dict[int, Any] | None = None) -> tuple[float, float] | None:
         """Lines 21-23: ||t_1||, ||t_2|| with the same three reference points of I.
 
-        ``matches``: verified matches of fq with c1 and c2 already computed (reused: no new
-        matching, and the epipolar fits run on verified inliers). Both pairs need more than
+        ``matches``: the verified matches of fq with c1 and c2 already computed (``Matches`` or
+        :func:`verified_matches` pairs; reused: no new matching, and the epipolar fits run on verified inliers). Both pairs need more than
         ``params.mu`` matches and epipolar inliers, as in lines 2-3."""
         from vmrt.vision import estimate_with_constant_plane
 
         k1, k2 = self.memory.key(c1), self.memory.key(c2)
         pair = None
         if matches is not None and c1 in matches and c2 in matches:
-            pair = (matches[c1], matches[c2])
+            pair = tuple(m[1] if isinstance(m, tuple) else m for m in (matches[c1], matches[c2]))
         out = estimate_with_constant_plane(fq, k1.features, k2.features, k1.K, matches=pair,
                                            mu=self.params.mu, ratio=self.params.ratio)
         if out is None:  # degenerate geometry: the caller falls back to the most matches
@@ -388,12 +737,43 @@ class Localizer:
         d1, d2 = out
         return float(np.linalg.norm(d1.t_a_b)), float(np.linalg.norm(d2.t_a_b))
 
+    # -- the camera ----------------------------------------------------------------------
+    def to_memory_camera(self, image: np.ndarray | None = None, features: Any | None = None,
+                         K: np.ndarray | None = None) -> tuple[Any, tuple[int, int] | None]:
+        """The image (or features) as the memory's camera sees it, and the size the image had when
+        it was rescaled (None: it was not). See :func:`camera_map`. Features must come from an
+        image of the memory's size (descriptors do not rescale); their points are mapped when
+        only the intrinsics differ."""
+        if features is not None:
+            size = (int(features.image_size[0]), int(features.image_size[1]))
+            A = camera_map(size, K, self.camera)
+            if A is None:
+                return features, None
+            if size != self.camera.size:  # descriptors are not scale invariant: points alone cannot be rescaled
+                W, H = self.camera.size
+                raise VmrtError(f"localize: features of a {size[0]} x {size[1]} image, the memory's key images are "
+                                f"{W} x {H}: extract them from the image rescaled to {W} x {H} (or give the image)")
+            pts = np.asarray(features.keypoints, np.float64) @ A[:, :2].T + A[:, 2]
+            return replace(features, keypoints=pts.astype(np.float32)), None
+        image = np.asarray(image)
+        if image.dtype != np.uint8 or image.ndim not in (2, 3) or (image.ndim == 3 and image.shape[2] != 3):
+            raise VmrtError(f"localize: image must be uint8 (H,W) or (H,W,3), got {image.dtype} {image.shape}")
+        size = (int(image.shape[1]), int(image.shape[0]))
+        A = camera_map(size, K, self.camera)
+        if A is None:
+            return image, None
+        return rescale_image(image, A, self.camera), size
+
     # -- the whole algorithm -----------------------------------------------------------
     def localize(self, image: np.ndarray | None = None, *, features: Any | None = None,
-                 target: int | None = None, mode: str | None = None) -> LocalizationResult:
+                 target: int | None = None, mode: str | None = None, K: np.ndarray | None = None) -> LocalizationResult:
         """Algorithm 2 on ``image`` (or precomputed ``features``) with optional target.
 
-        Never raises for "nothing matches": that is a result with ``localized == False``.
+        ``K``: the intrinsics of the image (or of the image the features come from); without
+        it, the memory's camera is assumed, at the image's resolution. An image of another
+        size is rescaled to the memory's camera when the aspect ratio matches, refused
+        (VmrtError) otherwise. Never raises for "nothing matches": that is a result with
+        ``localized == False``.
         """
         t0 = time.perf_counter()
         mode = mode or self.params.mode
@@ -402,14 +782,14 @@ class Localizer:
         if features is None:
             if image is None:
                 raise VmrtError("localize: give an image or its features")
-            image = np.asarray(image)
-            if image.dtype != np.uint8 or image.ndim not in (2, 3):
-                raise VmrtError(f"localize: image must be uint8 (H,W) or (H,W,3), got {image.dtype} {image.shape}")
+            image, rescaled = self.to_memory_camera(image=image, K=K)
             features = self.extractor.extract(image)
         elif getattr(features, "method", self.memory.feature_method) != self.memory.feature_method:
             raise VmrtError(
                 f"localize: query features are {features.method!r}, memory uses {self.memory.feature_method!r}"
             )
+        else:
+            features, rescaled = self.to_memory_camera(features=features, K=K)
         t1 = time.perf_counter()
         if mode == "retrieval":
             shortlist = self.shortlist(features)
@@ -420,15 +800,34 @@ class Localizer:
         else:
             raise VmrtError(f"localize: mode must be 'exhaustive' or 'retrieval', got {mode!r}")
         t2 = time.perf_counter()
-        matches: dict[int, Any] = {}
-        pairs = self._compare_all(features, ids, matches)  # lines 1-10
+        matches: dict[int, tuple[int, Any]] = {}
+        computed: set[int] = set()
+        D = self._compare_all(features, ids, matches, computed)  # lines 1-10
         t3 = time.perf_counter()
+
+        def pair_of(k: int) -> PairResult:  # D[k], computed now if it was not (the chain walk)
+            if k not in matches:
+                matches[k] = verified_matches(features, self.memory.key(k).features, ratio=self.params.ratio)
+            if k not in computed:
+                D[k] = self.compare(features, k, matches[k])
+                computed.add(k)
+            return D[k]
+
+        def closest(a: int, b: int) -> tuple[float, float] | None:
+            return self.constant_plane_distances(features, a, b, matches)
+
         dec = select_key_image(
-            pairs, mu=self.params.mu, same_branch=self.memory.same_branch,
-            closest=lambda a, b: self.constant_plane_distances(features, a, b, matches),
+            list(D.values()), mu=self.params.mu, same_branch=self.memory.same_branch, closest=closest,
             path_cost=None if target is None else (lambda k: self.path_cost(k, target)),
+            min_confidence=self._min_confidence, forward_ratio=self._forward_ratio,
+            walk_steps=self._walk_steps, toward=self.chain_toward, pair_of=pair_of,
+            backward_factor=self.params.backward_factor,
         )
         t4 = time.perf_counter()
+        if dec.key_id is not None:
+            confidence = D[dec.key_id].confidence
+        else:
+            confidence = max((p.confidence for p in D.values() if math.isfinite(p.confidence)), default=0.0)
 
         def ms(a: float, b: float) -> float:
             return 1000.0 * (b - a)
@@ -436,9 +835,11 @@ class Localizer:
         return LocalizationResult(
             key_id=dec.key_id, rule=dec.rule, direction_set=dec.direction_set,
             candidates=dec.candidates,
-            pairs=sorted(pairs, key=lambda p: (-p.n_matches, p.key_id)),
+            pairs=sorted(D.values(), key=lambda p: (-p.n_matches, p.key_id)),
             constant_plane_distances=dec.constant_plane_distances, path_costs=dec.path_costs,
             shortlist=shortlist, target=target, mode=mode,
             timings_ms={"extract": ms(t0, t1), "retrieve": ms(t1, t2), "verify": ms(t2, t3),
                         "decide": ms(t3, t4), "total": ms(t0, t4)},
+            confidence=float(confidence) if math.isfinite(confidence) else 0.0,
+            walked=dec.walked, rescaled_from=rescaled,
         )

@@ -16,6 +16,14 @@ Euclidean distance equals Hamming distance, so the same k-means applies.
 
 tf-idf: tf_w = n_w / n (word count over descriptor count of the image),
 idf_w = log(N / (1 + N_w)) + 1 with N_w the number of key images containing word w.
+
+Views (``views=3``): a robot turned by theta off the heading of a key image sees the key
+image's content shifted sideways by about f tan(theta) pixels (a third of the width at 20
+degrees, half at 30), so a whole-image vector shares only part of its words with the key
+image's. Every key image is therefore also indexed by its left and right parts (keypoints
+left of ``PART_EDGE`` of the width, right of 1 - ``PART_EDGE``), and a query scores a key
+image by the best of: whole against whole, the query's right part against the key image's
+left part (the robot turned left), its left part against the key image's right part.
 """
 
 from __future__ import annotations
@@ -28,6 +36,8 @@ import numpy as np
 from vmrt.errors import VmrtError
 
 from .graph import VisualMemory
+
+PART_EDGE = 0.55  # a part view holds the keypoints within this share of the width from its side
 
 
 def _as_float(desc: np.ndarray) -> np.ndarray:
@@ -135,6 +145,8 @@ class BowIndex:
         ids: (N,) int64 key-image ids, row order of ``vectors``.
         vectors: (N, W) float32 L2-normalized tf-idf vectors.
         binary: whether descriptors are binary (unpacked before quantization).
+        left, right: (N, W) float32 vectors of the key images' left and right parts (the
+            views, module docstring), or None for an index of whole images only.
     """
 
     vocabulary: Vocabulary
@@ -142,6 +154,13 @@ class BowIndex:
     ids: np.ndarray
     vectors: np.ndarray
     binary: bool
+    left: np.ndarray | None = None
+    right: np.ndarray | None = None
+
+    @property
+    def n_views(self) -> int:
+        """Views per key image: 3 (whole, left, right) or 1 (whole)."""
+        return 3 if self.left is not None and self.right is not None else 1
 
     @classmethod
     def build(cls, memory: VisualMemory, *, branching: int = 32, sample: int = 60000,
@@ -162,18 +181,31 @@ class BowIndex:
         x = np.concatenate(chunks) if chunks else np.zeros((0, 1), np.float32)
         voc = Vocabulary.train(x, branching, seed=seed)
         ids = np.array([k.id for k in keys], dtype=np.int64)
-        hist = np.stack([cls._hist(k.features.descriptors, voc) for k in keys])
+        parts = [cls._hists(k.features, voc) for k in keys]  # (whole, left, right) each
+        hist = np.stack([p[0] for p in parts])
         df = (hist > 0).sum(0)
         idf = (np.log(len(keys) / (1.0 + df)) + 1.0).astype(np.float32)
         index = cls(vocabulary=voc, idf=idf, ids=ids,
                     vectors=np.zeros((0, voc.n_words), np.float32), binary=binary)
-        index.vectors = np.stack([index._vector(h) for h in hist]).astype(np.float32)
+        index.vectors, index.left, index.right = (
+            np.stack([index._vector(p[i]) for p in parts]).astype(np.float32) for i in range(3))
         return index
 
     @staticmethod
     def _hist(desc: np.ndarray, voc: Vocabulary) -> np.ndarray:
         lab = voc.quantize(_as_float(desc))
         return np.bincount(lab, minlength=voc.n_words).astype(np.float32)
+
+    @staticmethod
+    def _hists(features: Any, voc: Vocabulary) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Word histograms of the whole image and of its left and right parts (one quantization)."""
+        lab = voc.quantize(_as_float(features.descriptors))
+        x = np.asarray(features.keypoints, dtype=np.float64)[:, 0] if len(lab) else np.zeros(0)
+        w = float(features.image_size[0])
+        out = []
+        for sel in (slice(None), x < PART_EDGE * w, x > (1.0 - PART_EDGE) * w):
+            out.append(np.bincount(lab[sel], minlength=voc.n_words).astype(np.float32))
+        return out[0], out[1], out[2]
 
     def _vector(self, hist: np.ndarray) -> np.ndarray:
         n = hist.sum()
@@ -185,11 +217,24 @@ class BowIndex:
         """The tf-idf vector of one image's features."""
         return self._vector(self._hist(features.descriptors, self.vocabulary))
 
-    def query(self, features: Any, top_k: int) -> list[tuple[int, float]]:
-        """The ``top_k`` key images most similar to ``features``: [(id, cosine score)]."""
+    def scores(self, features: Any, views: int = 1) -> np.ndarray:
+        """(N,) cosine scores of every key image (row order of ``ids``): with ``views=3`` the best
+        of whole/whole, query right/key left and query left/key right (module docstring)."""
         if (features.descriptors.dtype == np.uint8) != self.binary:
             raise VmrtError("retrieval: query descriptors and vocabulary differ in kind (binary/float)")
-        scores = self.vectors @ self.vector(features)
+        if views == 1:
+            return self.vectors @ self.vector(features)
+        if views != 3 or self.n_views != 3:
+            raise VmrtError(f"retrieval: views must be 1 or 3 (this index holds {self.n_views}), got {views!r}")
+        whole, left, right = (self._vector(h) for h in self._hists(features, self.vocabulary))
+        s = self.vectors @ whole
+        np.maximum(s, self.left @ right, out=s)  # the robot turned left: the key's left is on our right
+        np.maximum(s, self.right @ left, out=s)
+        return s
+
+    def query(self, features: Any, top_k: int, views: int = 1) -> list[tuple[int, float]]:
+        """The ``top_k`` key images most similar to ``features``: [(id, cosine score)]."""
+        scores = self.scores(features, views)
         k = min(int(top_k), len(scores))
         if k <= 0:
             return []
@@ -202,13 +247,18 @@ class BowIndex:
 
     # -- persistence (stored in the memory folder as retrieval.npz) --------------------
     def to_arrays(self) -> dict[str, np.ndarray]:
-        return {"coarse": self.vocabulary.coarse, "fine": self.vocabulary.fine, "idf": self.idf,
-                "ids": self.ids, "vectors": self.vectors, "binary": np.array(self.binary)}
+        out = {"coarse": self.vocabulary.coarse, "fine": self.vocabulary.fine, "idf": self.idf,
+               "ids": self.ids, "vectors": self.vectors, "binary": np.array(self.binary)}
+        if self.n_views == 3:
+            out["left"], out["right"] = self.left, self.right
+        return out
 
     @classmethod
     def from_arrays(cls, a: dict[str, np.ndarray]) -> BowIndex:
+        """The index stored by :meth:`to_arrays`; one stored before the views (no "left" and
+        "right" arrays) loads with whole-image vectors only (``n_views == 1``)."""
         try:
             return cls(vocabulary=Vocabulary(a["coarse"], a["fine"]), idf=a["idf"], ids=a["ids"],
-                       vectors=a["vectors"], binary=bool(a["binary"]))
+                       vectors=a["vectors"], binary=bool(a["binary"]), left=a.get("left"), right=a.get("right"))
         except KeyError as e:
             raise VmrtError(f"retrieval.npz: missing array {e}") from None
