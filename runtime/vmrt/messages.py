@@ -506,16 +506,19 @@ class LocalizeRequest(Message):
     image: Image | None = None
 
 
-@message("vmrt.LocalizeReply")
+@message("vmrt.LocalizeReply", version=2)  # 2: confidence
 class LocalizeReply(Message):
-    """Algorithm 2's answer and its diagnostics."""
+    """Algorithm 2's answer and its diagnostics; ``confidence`` (0-1) is the acceptance
+    model's confidence in the chosen key image (when not localized: the best of any key image
+    that passed mu; 0 when none did)."""
 
     ok: bool = False
     key_image: int | None = None
-    rule: str = ""  # same_branch | different_branches | single_candidate | not_localized
+    rule: str = ""  # one of vmrt.memory.localization.RULES, or no_image | error
     candidates: list[dict[str, Any]] = field(default_factory=list)
     elapsed_s: float = 0.0
     text: str = ""
+    confidence: float = _bounded(0.0, 0.0, 1.0)
 
 
 @message("vmrt.PlanRequest")
