@@ -3,7 +3,7 @@ messages recorded against what was published.
 
 Run:  python tools/bench_soak.py                 (10 minutes of navigation, then the report)
       python tools/bench_soak.py --minutes 30
-      python tools/bench_soak.py --quick         (under a minute: a goal or two)
+      python tools/bench_soak.py --quick         (about 40 s: one goal under way, the accounting checked)
 
 The session is configs/kinematic.yaml (every stage its own process, recorded) with the
 mission waiting for goals. This process is the user: it sends a goal (`mission/goto`, the
@@ -174,10 +174,10 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("--minutes", type=float, default=10.0)
     ap.add_argument("--sample-s", type=float, default=5.0)
-    ap.add_argument("--quick", action="store_true", help="about a minute")
+    ap.add_argument("--quick", action="store_true", help="about 40 s")
     ap.add_argument("--no-report", action="store_true", help="the mission writes no mission.json/png per goal")
     a = ap.parse_args()
-    minutes, sample_s = (0.6, 2.0) if a.quick else (a.minutes, a.sample_s)
+    minutes, sample_s = (0.4, 2.0) if a.quick else (a.minutes, a.sample_s)
     with tempfile.TemporaryDirectory(prefix="vmrt-soak-") as d:
         r = soak(minutes, sample_s, Path(d), lambda s: print(f"[soak] {s}", file=sys.stderr, flush=True),
                  report=not a.no_report)
