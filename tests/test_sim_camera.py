@@ -225,3 +225,18 @@ def test_the_sim_node_applies_the_camera_model_and_carries_D():
     dist = images({"distortion": {"enabled": True}, "noise": {"enabled": True}})
     assert [i.D for i in dist] == [[-0.06, 0.01, 0.0, 0.0, 0.0]] * len(plain)
     assert not np.array_equal(dist[-1].array(), plain[-1].array())
+
+
+def test_every_effect_together_is_deterministic_for_a_seed(world):
+    """Blur, distortion, exposure and noise in one Simulation: the same seed, the same image."""
+    from vmrt_sim.core import Simulation
+
+    def image(seed: int) -> np.ndarray:
+        cam = CameraParams(noise={"enabled": True}, blur={"enabled": True}, exposure={"enabled": True, "auto": True},
+                           distortion={"enabled": True}, seed=seed)
+        with Simulation(world, mode="kinematic", camera=cam) as sim:
+            return sim.render_at(3, 1, 0.2, sway_phase=0.3, velocity=(0.1, 0.0, 0.2))[0]
+
+    a, b, c = image(5), image(5), image(6)
+    assert np.array_equal(a, b) and not np.array_equal(a, c)
+    assert 0.5 < np.abs(a.astype(float) - c).mean() < 8  # only the noise differs
