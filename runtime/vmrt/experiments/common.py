@@ -246,6 +246,8 @@ def tool(name: str):
 
 
 def paper_localizer_params():
-    """Algorithm 2 as published (exhaustive, every homography, no extras): the benchmark's
-    definition (``tools/bench_localization.py``), so that both report the same procedure."""
-    return tool("bench_localization").paper_params()
+    """Algorithm 2 as published (exhaustive, every homography, none of our additions):
+    ``LocalizerParams.paper()``, the memory package's own definition of it."""
+    from vmrt.memory import LocalizerParams
+
+    return LocalizerParams.paper()

@@ -17,8 +17,8 @@ and the paper's procedure, as in experiment 1.
   least 4 key images after it (the memory's edges are directed: a target just behind the
   key image the robot localizes on cannot be reached).
   Success: localized on a key image that is forward or backward along its own branch
-  (experiment 1's criterion) with the start within 1 m of that branch, and a path to the
-  target.
+  (experiment 1's criterion) with the start within 1.7 m of that branch (1 m + the radius),
+  and a path to the target.
 - **Planning**: every ordered pair of key images planned with eq. (1) (alpha = beta = 1) and
   with beta = 0 (``matches``); the pairs where the two choose different paths are counted
   and the one with the largest rotation difference drawn; when none differs, the

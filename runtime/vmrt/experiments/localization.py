@@ -7,8 +7,8 @@ image at random, a camera position at a distance up to 1.5 m from it in any dire
 heading within 30 degrees of the key image's; the start's distance is the one to the
 nearest key image, and the starts are stratified by it (``BANDS``). Each start's view is
 rendered (``Simulation.render_at``) and localized by Algorithm 2 twice: the paper's
-procedure (exhaustive, every homography, no extras: ``tools/bench_localization.py``'s
-definition) and ours (``LocalizerParams()``, the retrieval shortlist).
+procedure (exhaustive, every homography, none of our additions: ``LocalizerParams.paper()``)
+and ours (``LocalizerParams()``: the retrieval shortlist, the acceptance test, the chain walk).
 
 Classification against the simulator's ground truth, along the path (the issue's first
 option; the paper says "the closest key image found ahead of the robot"): the start's
