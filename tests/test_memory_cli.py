@@ -69,6 +69,34 @@ def test_build_localize_plan(image_folder, tmp_path):
     assert info["key_images"] == n and info["images_kept"] == n  # stored images, though info loads none
 
 
+def test_localize_exit_status_and_camera_check(image_folder, tmp_path):
+    """`vmrt localize`: exit 1 when not localized, with or without --json; an image of another
+    aspect ratio is a one-line VmrtError; half the resolution is rescaled; the paper's procedure
+    is selectable."""
+    root, K = image_folder
+    app, run = _app(), CliRunner().invoke
+    mem = tmp_path / "mem"
+    k = f"{K[0, 0]},{K[1, 1]},{K[0, 2]},{K[1, 2]}"
+    assert run(app, ["memory", "build", str(mem), "--images", str(root / "frames"), "--K", k]).exit_code == 0
+    blank = tmp_path / "blank.png"
+    cv2.imwrite(str(blank), np.full((480, 640, 3), 127, np.uint8))
+    r = run(app, ["localize", str(mem), str(blank), "--json"])
+    assert r.exit_code == 1 and json.loads(r.output)["localized"] is False
+    r = run(app, ["localize", str(mem), str(blank)])
+    assert r.exit_code == 1 and "not localized" in r.output
+    q = cv2.imread(str(root / "query.png"))
+    cv2.imwrite(str(tmp_path / "wide.png"), q[60:420])
+    r = run(app, ["localize", str(mem), str(tmp_path / "wide.png")])
+    assert isinstance(r.exception, VmrtError) and "aspect ratio" in str(r.exception)
+    cv2.imwrite(str(tmp_path / "small.png"), cv2.resize(q, (320, 240), interpolation=cv2.INTER_AREA))
+    r = run(app, ["localize", str(mem), str(tmp_path / "small.png")])
+    assert r.exit_code == 0 and "rescaled 320 x 240 -> 640 x 480" in r.output and "confidence" in r.output
+    r = run(app, ["localize", str(mem), str(root / "query.png"), "--mode", "exhaustive", "--no-lazy",
+                  "--no-acceptance", "--json"])
+    res = json.loads(r.output)
+    assert r.exit_code == 0 and res["mode"] == "exhaustive" and res["shortlist"] is None and res["walked"] == []
+
+
 def test_errors_are_vmrt_errors(image_folder, tmp_path):
     root, _ = image_folder
     app, run = _app(), CliRunner().invoke

@@ -8,7 +8,8 @@ simulator or read from a recording is wired here, and its frames passed to
   | --world W --route R[,R2...])``
 - ``vmrt memory info MEMORY [--json]``
 - ``vmrt memory plot MEMORY OUT.png [--path A,B] [--target N]``
-- ``vmrt localize MEMORY IMAGE [--target N] [--mode retrieval|exhaustive] [--json]``
+- ``vmrt localize MEMORY IMAGE [--target N] [--mode retrieval|exhaustive] [--no-lazy] [--no-acceptance]
+  [--K fx,fy,cx,cy] [--json]`` (exit 1 when not localized)
 - ``vmrt plan MEMORY FROM TO [--planner dijkstra|astar|hops|matches] [--alpha] [--beta]``
 
 Library errors are :class:`vmrt.errors.VmrtError`; :func:`vmrt.cli.main` turns them into
@@ -173,31 +174,53 @@ def localize(
     memory: Path = typer.Argument(..., help="memory folder"),
     image: Path = typer.Argument(..., help="current image (PNG/JPG)"),
     target: int | None = typer.Option(None, "--target", help="target key image (branch rule)"),
-    mode: str = typer.Option("retrieval", help="retrieval | exhaustive"),
+    mode: str = typer.Option("retrieval", help="retrieval | exhaustive (the paper: every key image)"),
     shortlist: int = typer.Option(8, help="key images verified in retrieval mode"),
+    lazy: bool = typer.Option(True, "--lazy/--no-lazy",
+                              help="homographies only as far as the decision needs (same result); the paper: off"),
+    acceptance: bool = typer.Option(True, "--acceptance/--no-acceptance",
+                                    help="our acceptance test and decision safeguards; off: Algorithm 2 as written"),
+    min_confidence: float | None = typer.Option(None, help="the acceptance test's threshold (0-1; default: "
+                                                "LocalizerParams.min_confidence)"),
+    K: str | None = typer.Option(None, "--K", help="the image's intrinsics fx,fy,cx,cy (default: the memory's "
+                                 "camera at the image's resolution)"),
     as_json: bool = typer.Option(False, "--json", help="print the full result as JSON"),
 ) -> None:
-    """Localize an image against a visual memory (Algorithm 2)."""
+    """Localize an image against a visual memory (Algorithm 2); exit 1 when not localized.
+
+    The paper's procedure exactly: --mode exhaustive --no-lazy --no-acceptance.
+    """
     from vmrt.memory.localization import Localizer, LocalizerParams
     from vmrt.memory.storage import load_memory, load_retrieval_index
 
     mem = load_memory(memory, load_images=False)
     img = _read_image(image)
-    loc = Localizer(mem, LocalizerParams(mode=mode, shortlist=shortlist),  # type: ignore[arg-type]
-                    index=load_retrieval_index(memory, mem) if mode == "retrieval" else None)
-    r = loc.localize(img, target=target)
+    params = LocalizerParams(mode=mode, shortlist=shortlist, lazy=lazy, acceptance=acceptance)  # type: ignore[arg-type]
+    if min_confidence is not None:
+        params.min_confidence = min_confidence
+    loc = Localizer(mem, params, index=load_retrieval_index(memory, mem) if mode == "retrieval" else None)
+    r = loc.localize(img, target=target, K=None if K is None else _parse_K(K))
     if as_json:
         typer.echo(json.dumps(r.to_dict(), indent=1, default=str))
+        if not r.localized:
+            raise typer.Exit(1)
         return
+    if r.rescaled_from is not None:
+        w, h = r.rescaled_from
+        typer.echo(f"rescaled {w} x {h} -> {loc.camera.size[0]} x {loc.camera.size[1]} (the memory's camera)")
     if not r.localized:
-        typer.echo(f"not localized: no key image with more than {loc.params.mu} matches "
-                   f"({r.timings_ms['total']:.0f} ms)")
+        best = next((p for p in r.pairs if p.n_matches > loc.params.mu), None)
+        why = (f"no key image with more than {loc.params.mu} matches" if best is None else
+               f"best key image {best.key_id}: {best.n_matches} matches, confidence {r.confidence:.2f} "
+               f"< {loc.params.min_confidence:g}")
+        typer.echo(f"not localized: {why} ({r.timings_ms['total']:.0f} ms)")
         raise typer.Exit(1)
-    typer.echo(f"key image {r.key_id}  (rule {r.rule}, {r.direction_set} set, "
+    typer.echo(f"key image {r.key_id}  (rule {r.rule}, {r.direction_set} set, confidence {r.confidence:.2f}, "
                f"candidates {list(r.candidates)}, {r.timings_ms['total']:.0f} ms)")
     for p in r.pairs[:5]:
         d = "fwd" if p.direction > 0 else "bwd" if p.direction < 0 else "-"
-        typer.echo(f"  {p.key_id:>5}  matches {p.n_matches:>4}  {d:>3}  ||t|| {p.distance:.3f}")
+        conf = f"{p.confidence:.2f}" if math.isfinite(p.confidence) else "-"
+        typer.echo(f"  {p.key_id:>5}  matches {p.n_matches:>4}  {d:>3}  ||t|| {p.distance:.3f}  confidence {conf}")
 
 
 def plan(
