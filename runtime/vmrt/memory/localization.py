@@ -118,10 +118,10 @@ class AcceptanceModel:
 
 #: the shipped acceptance model (``--calibrate`` of tools/bench_localization_robustness.py)
 ACCEPTANCE = AcceptanceModel(
-    weights=(("log_matches", 0.852), ("key_fraction", 1.523), ("inlier_ratio", 5.569), ("coverage", 1.508),
-             ("off_axis", -0.93), ("t_vertical", -3.312), ("log_cond", -0.784)),
-    bias=-4.344,
-    fitted_on="provisional",
+    weights=(("log_matches", 0.8352), ("key_fraction", 1.8693), ("inlier_ratio", 4.5668), ("coverage", 2.5227),
+             ("off_axis", -0.9114), ("t_vertical", -3.0204), ("log_cond", -0.5973)),
+    bias=-4.0157,
+    fitted_on="tuning seeds 0-5, every 2 query, 2026-12-16",  # 10177 pairs, 6765 right
 )
 
 
