@@ -191,7 +191,7 @@ def save_png(fig, path: Path, *, width: int = 1100, max_bytes: int = MAX_PNG_BYT
     for colours, scale in ((256, 1.0), (128, 1.0), (64, 0.85), (32, 0.7), (16, 0.6)):
         im = img if scale == 1.0 else img.resize((int(img.width * scale), int(img.height * scale)),
                                                  Image.Resampling.LANCZOS)
-        im.quantize(colors=colours, method=Image.Quantize.MEDIANCUT).save(path, optimize=True)
+        im.quantize(colors=colours, method=Image.Quantize.FASTOCTREE).save(path, optimize=True)
         if path.stat().st_size <= max_bytes:
             break
     return path
