@@ -691,7 +691,8 @@ def main() -> None:
              "another_day_near_success": "{0}: localization success >= {1:g} % within 0.7 m and 15 deg (ours)"}
     for k, ok in verdict.items():
         spec = TARGETS["another_day_success" if k == "another_day_near_success" else k]
-        print(f"target {'MET' if ok else 'MISSED'}: {texts[k].format(*spec)}")
+        quick = " (--quick: one base point, indicative only)" if a.quick else ""
+        print(f"target {'MET' if ok else 'MISSED'}{quick}: {texts[k].format(*spec)}")
     head["targets"] = verdict
     head["seconds"] = round(time.time() - t0, 1)
     print(json.dumps(head))
