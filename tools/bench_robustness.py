@@ -33,8 +33,10 @@ the same queries:
   world of the same appearance): refused = "not localized";
 - why a query failed: ``too few matches`` (not localized, or no right key image with more than
   mu matches), ``retrieval miss`` (ours: no right key image in the verified shortlist), ``wrong
-  decomposition`` (the chosen key image's estimated direction has the wrong sign), ``look-alike``
-  (another place won: repeated structure).
+  decomposition`` (the chosen key image's estimated direction has the wrong sign), ``near miss``
+  (another key image won, within 0.7 m along the route of the right one: in a dense memory,
+  such as the plain world's, "within one key image" is a few decimetres), ``look-alike``
+  (another place further away won: repeated structure).
 
 Navigation, ours (the paper's procedure differs only in the first localization), on the
 kinematic simulator (the base moved by the servoing's velocity, a gait-like sway): `vmrt up`
@@ -76,6 +78,7 @@ NEAR = (0.7, 15.0)  # the targets' "within 0.7 m and 15 degrees"
 TEACH_STEP = 0.1  # m between teach frames
 TEACH_SPEED, QUERY_SPEED, QUERY_TURN = 0.15, 0.1, 0.2  # m/s, m/s, rad/s (the walk during an exposure)
 SIGN_AMBIGUOUS = 0.1  # m: |t_z| below this, either direction is right
+NEAR_MISS_M = 0.7  # m along the route: a wrong key image this close is a near miss, not a look-alike
 NAV_OFFSET, NAV_HEADING, NAV_AHEAD = 0.3, 10.0, 1.5  # m, degrees, m
 ARRIVED_M = 0.10
 TARGETS = {"nav_arrived": ("plain+noise+blur", 4, 5), "near_success": ("plain+noise+blur", 90.0),
@@ -455,6 +458,8 @@ def judge(case: Case, i: int, r, mu: int) -> dict:
         tz = true_tz(case.memory, r.key_id, T)
         d = pairs[r.key_id].direction if r.key_id in pairs else 0
         cause = "wrong decomposition" if abs(tz) >= SIGN_AMBIGUOUS and d != 0 and (tz > 0) != (d > 0) else "look-alike"
+        if cause == "look-alike" and abs(case.key_s[r.key_id] - case.key_s[ahead]) <= NEAR_MISS_M:
+            cause = "near miss"
     out["cause"] = cause
     return out
 
