@@ -41,18 +41,20 @@ def memory_dir(tmp_path_factory):
 class Robot:
     """The services as the localization and planning nodes answer them."""
 
-    def __init__(self, memory_dir, localized: int | None = 1) -> None:
+    def __init__(self, memory_dir, localized: int | None = 1, confidences: list[float] | None = None) -> None:
         from vmrt.memory import load_memory
 
         self.mem = load_memory(memory_dir, load_images=False)
         self.localized = localized
+        self.confidences = list(confidences or [])  # of the successive replies; then 0.95
         self.requests: list[m.Message] = []
 
     def localize(self, req: m.LocalizeRequest) -> m.LocalizeReply:
         self.requests.append(req)
         if self.localized is None:
             return m.LocalizeReply(ok=False, rule="not_localized", text="no key image with more than mu matches")
-        return m.LocalizeReply(ok=True, key_image=self.localized, rule="same_branch")
+        conf = self.confidences.pop(0) if self.confidences else 0.95
+        return m.LocalizeReply(ok=True, key_image=self.localized, rule="same_branch", confidence=conf)
 
     def plan(self, req: m.PlanRequest) -> m.Path:
         self.requests.append(req)
@@ -107,6 +109,20 @@ def test_goal_to_arrival_with_progress(memory_dir):
     st = _states(node)[-1]
     assert st.stage == "done" and st.outcome == "arrived" and st.distance_left_images == 0
     assert [e.kind for e in node.sent["events"]][-1] == "arrived"
+
+
+@pytest.mark.parametrize("confidences, tries", [([0.55, 0.9], 2), ([0.55, 0.6, 0.6], 3)])
+def test_a_marginal_localization_is_tried_again_and_the_last_try_taken(memory_dir, confidences, tries):
+    """Below min_confidence (0.7) the mission asks again on a later frame; the last of its
+    localize_attempts (3) is taken whatever its confidence, so a marginal place never fails a goal."""
+    robot = Robot(memory_dir, localized=1, confidences=confidences)
+    node = _node(memory_dir, robot, target="main:end")
+    for _ in range(10):
+        node.advance(0.1)
+    assert sum(isinstance(r, m.LocalizeRequest) for r in robot.requests) == tries
+    assert node.sent["path"] and node.sent["path"][-1].path == [1, 2, 3, 4, 5]
+    ev = [e for e in node.sent["events"] if e.kind == "localized"]
+    assert len(ev) == 1 and f"confidence {confidences[-1]:.2f}" in ev[0].text
 
 
 def test_a_target_not_in_the_memory_fails_at_once(memory_dir):

@@ -55,6 +55,8 @@ class MissionParams(MemoryParams):
     max_recoveries: int = Field(3, ge=0, le=100, description="relocalize-and-replan recoveries per goal")
     localize_attempts: int = Field(3, ge=1, le=100, description="tries before `not localized` fails the goal")
     retry_s: float = Field(1.0, gt=0, le=60, description="session s between localization tries")
+    min_confidence: float = Field(0.7, ge=0.0, le=1.0, description="a localization below this confidence is "
+                                  "tried again on a later frame; the last try takes it (0: take the first)")
     settle_s: float = Field(2.0, ge=0, le=60, description="session s the robot stands before relocalizing "
                             "(recovery) and before the outcome is taken (arrival: the final error is the standing one)")
     service_timeout_s: float = Field(60.0, gt=0, le=3600, description="wall s to wait for the services to "
@@ -147,8 +149,15 @@ class Mission:
             return self._retry(f"localization service: {e}", now)
         if not isinstance(loc, m.LocalizeReply) or not loc.ok or loc.key_image is None:
             return self._retry(f"not localized: {getattr(loc, 'text', '') or 'no reply'}", now)
-        self._event("localized", f"localized at key image {loc.key_image} ({loc.rule})",
-                    {"key_image": loc.key_image, "rule": loc.rule})
+        if loc.confidence < self.p.min_confidence and self.attempts + 1 < self.p.localize_attempts:
+            # a marginal answer (it passed the localizer's own test): another frame may do better
+            self.attempts += 1
+            self.log.info("mission: key image %s at confidence %.2f < %.2f; trying again in %.1f s",
+                          loc.key_image, loc.confidence, self.p.min_confidence, self.p.retry_s)
+            return self._wait(self.p.retry_s, "retry", now)
+        self._event("localized", f"localized at key image {loc.key_image} ({loc.rule}, confidence "
+                                 f"{loc.confidence:.2f})",
+                    {"key_image": loc.key_image, "rule": loc.rule, "confidence": loc.confidence})
         self._set_stage("planning", now)
         try:
             plan = self.query("planning/plan", m.PlanRequest(start=int(loc.key_image), goal=g.target_id))
