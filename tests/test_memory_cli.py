@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import json
 import os
+from pathlib import Path
 
 import cv2
 import numpy as np
@@ -13,8 +14,8 @@ from typer.testing import CliRunner
 
 os.environ.setdefault("MUJOCO_GL", "egl")
 
-from vmrt.errors import VmrtError
 from vmrt.cli.memory import localize, memory_app, plan
+from vmrt.errors import VmrtError
 
 
 def _app() -> typer.Typer:
@@ -164,10 +165,10 @@ def test_build_from_recording(tmp_path):
 def test_ensure_memory_teaches_once_then_reuses_and_never_overwrites_a_foreign_one(tmp_path):
     """The main job's cache: the memory described by the config's memory.teach is taught
     when missing, reused when present, and a folder holding another memory is refused."""
-    from vmrt_sim.taught_memory import ensure_memory
     from vmrt.config import MemoryConfig
     from vmrt.memory import load_memory
     from vmrt.memory.storage import MANIFEST
+    from vmrt_sim.taught_memory import ensure_memory
 
     cfg = MemoryConfig.model_validate({"path": str(tmp_path / "m"),
                                        "teach": {"world": "corridor", "route": "first_leg", "speed": 0.5,
@@ -185,3 +186,32 @@ def test_ensure_memory_teaches_once_then_reuses_and_never_overwrites_a_foreign_o
     (folder / MANIFEST).write_text(json.dumps(man))
     with pytest.raises(VmrtError, match="not taught from memory.teach"):
         ensure_memory(other)
+
+
+@pytest.mark.parametrize("override, key", [
+    ("memory.teach.world=nowhere", "memory.teach.world: unknown world 'nowhere'"),
+    ("memory.teach.route=one_turn,nope", "memory.teach.route: world 'corridor' has no route 'nope'"),
+    ('memory.teach.camera={"blur": {"step_px": -1}}', "memory.teach.camera.blur.step_px"),
+])
+def test_check_refuses_a_teach_spec_that_cannot_be_taught(override, key):
+    """`vmrt check` knows before launching that a memory.teach cannot be taught: exit 2, one line."""
+    import subprocess
+    import sys
+
+    cfg = Path(__file__).parent.parent / "configs" / "default.yaml"
+    r = subprocess.run([sys.executable, "-m", "vmrt", "check", str(cfg), "--set", override],
+                       capture_output=True, text=True, timeout=120)
+    assert r.returncode == 2, r.stdout + r.stderr
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and key in lines[0] and "Traceback" not in r.stderr, r.stderr
+
+
+def test_the_teach_drive_sees_through_the_spec_camera():
+    """memory.teach.camera reaches the simulator of the teach drive (a real robot teaches with
+    its own camera): its frames carry the camera model's noise."""
+    from vmrt.config import TeachSpec
+    from vmrt_sim.taught_memory import teach_camera
+
+    assert teach_camera(TeachSpec(world="corridor", route="one_turn")) is None
+    cam = teach_camera(TeachSpec(world="corridor", route="one_turn", camera={"noise": {"enabled": True}}))
+    assert cam is not None and cam.noise.enabled and not cam.blur.enabled

@@ -234,6 +234,9 @@ class TeachSpec(_Strict):
     frame_hz: float | None = Field(None, gt=0, le=60, description="teach frames per simulated second")
     method: str | None = Field(None, description="feature method of the key images")
     keyframe_fraction: float | None = Field(None, gt=0, lt=1, description="new key image under this matched fraction")
+    camera: dict[str, Any] | None = Field(None, description="the simulator's camera model during the teach drive "
+                                          "(as the sim node's `camera` param: noise, blur, exposure, distortion); "
+                                          "none: the ideal camera")
 
 
 class MemoryConfig(_Strict):

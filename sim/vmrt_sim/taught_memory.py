@@ -30,7 +30,39 @@ def sim_frames(spec: TeachSpec, progress=None) -> list:
             raise VmrtError(f"route: world {spec.world!r} has no route {r!r} (routes: {', '.join(routes)})")
     target = routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=spec.route)
     drive = {k: v for k, v in (("speed", spec.speed), ("frame_hz", spec.frame_hz)) if v is not None}
-    return teach_route(w, target, seed=spec.seed, progress=progress, **drive).frames
+    return teach_route(w, target, seed=spec.seed, progress=progress, camera=teach_camera(spec), **drive).frames
+
+
+def check_teach(spec: TeachSpec) -> None:
+    """What ``vmrt check`` can tell of a teach spec before anything runs: the world builds,
+    its routes hold the named ones, the camera model is valid (VmrtError naming the key)."""
+    from vmrt_sim.worlds import build_world
+
+    try:
+        w = build_world(spec.world, seed=spec.seed)
+    except VmrtError as e:
+        raise VmrtError(f"memory.teach.world: {e}") from None
+    for r in (r.strip() for r in spec.route.split(",")):
+        if r and r not in w.routes:
+            raise VmrtError(f"memory.teach.route: world {spec.world!r} has no route {r!r} "
+                            f"(routes: {', '.join(w.routes)})")
+    teach_camera(spec)
+
+
+def teach_camera(spec: TeachSpec):
+    """``spec.camera`` as the simulator's camera model (None: the ideal camera)."""
+    from pydantic import ValidationError
+
+    from vmrt_sim.params import CameraParams
+
+    if spec.camera is None:
+        return None
+    try:
+        return CameraParams.model_validate(spec.camera)
+    except ValidationError as e:
+        err = e.errors()[0]
+        where = ".".join(str(x) for x in err["loc"])
+        raise VmrtError(f"memory.teach.camera.{where}: {err['msg']}") from None
 
 
 def build_params(**given):

@@ -29,6 +29,7 @@ import numpy as np
 from vmrt.errors import VmrtError
 
 from .core import Simulation
+from .params import CameraParams
 from .routes import Route, RouteGraph
 from .worlds import World, build_world
 
@@ -152,19 +153,21 @@ class PurePursuit:
 def teach_route(world: World | str, route: Route | RouteGraph, speed: float = 0.15, frame_hz: float = 5.0,
                 sway: bool = True, seed: int = 0, width: int = 640, height: int = 480,
                 control_dt: float = 0.02, lookahead: float = 0.3, max_time: float | None = None,
-                sim: Simulation | None = None, progress: Callable[[float], None] | None = None) -> TeachRun:
+                sim: Simulation | None = None, progress: Callable[[float], None] | None = None,
+                camera: CameraParams | None = None) -> TeachRun:
     """Drive ``route`` (or every branch of a graph) in kinematic mode, recording frames.
 
     Frames every 1/``frame_hz`` s of simulated time; ``stamp`` runs on across branches.
     ``max_time`` (s per branch) defaults to 3 x the branch length / speed + 20 s.
     ``progress(fraction)`` is called with the share of the route's length driven so far.
+    ``camera``: the camera model the frames are seen through (None: the ideal camera).
     """
     if speed <= 0 or frame_hz <= 0:
         raise VmrtError(f"teach_route: speed and frame_hz must be > 0 (got {speed}, {frame_hz})")
     w = world if isinstance(world, World) else build_world(world, seed=seed)
     own = sim is None
     if sim is None:
-        sim = Simulation(w, mode="kinematic", sway=sway, seed=seed, width=width, height=height)
+        sim = Simulation(w, mode="kinematic", sway=sway, seed=seed, width=width, height=height, camera=camera)
     elif sim.mode != "kinematic":
         raise VmrtError("teach_route: the simulation must be in kinematic mode")
     if isinstance(route, RouteGraph):

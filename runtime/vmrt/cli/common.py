@@ -22,10 +22,19 @@ ConnectOpt = typer.Option(None, "--connect", "-e",
 def load_checked(config: Path, overrides: list[str] | None):
     """The config, fully validated (exit 2 on any problem), and the plugin registry."""
     from vmrt.config import check_config
+    from vmrt.errors import VmrtError
     from vmrt.registry import discover
 
     reg = discover()
-    return check_config(config, reg, overrides), reg
+    cfg = check_config(config, reg, overrides)
+    if cfg.memory.teach is not None:  # the simulator's part of the config: checked where it is known
+        from vmrt_sim.taught_memory import check_teach
+
+        try:
+            check_teach(cfg.memory.teach)
+        except VmrtError as e:
+            raise VmrtError(f"{config}: {e}") from None
+    return cfg, reg
 
 
 def tool_session(namespace: str, connect: list[str] | None):

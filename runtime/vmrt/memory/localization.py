@@ -722,8 +722,9 @@ class Localizer:
         """Lines 21-23: ||t_1||, ||t_2|| with the same three reference points of I.
 
         ``matches``: the verified matches of fq with c1 and c2 already computed (``Matches`` or
-        :func:`verified_matches` pairs; reused: no new matching, and the epipolar fits run on verified inliers). Both pairs need more than
-        ``params.mu`` matches and epipolar inliers, as in lines 2-3."""
+        :func:`verified_matches` pairs; reused: no new matching, and the epipolar fits run on
+        verified inliers). Both pairs need more than ``params.mu`` matches and epipolar inliers,
+        as in lines 2-3."""
         from vmrt.vision import estimate_with_constant_plane
 
         k1, k2 = self.memory.key(c1), self.memory.key(c2)
