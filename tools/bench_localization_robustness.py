@@ -3,14 +3,16 @@
 Run:  python tools/bench_localization_robustness.py                 (the test set; 10-15 min the first time)
       python tools/bench_localization_robustness.py --quick         (one test world, a short route; ~25 s CPU)
       python tools/bench_localization_robustness.py --split tuning  (the seeds the parameters were chosen on)
-      python tools/bench_localization_robustness.py --split tuning --calibrate [--stride 2]   (refit the acceptance model)
+      python tools/bench_localization_robustness.py --split tuning --calibrate [--stride 2]
+                                                                        (refit the acceptance model)
       python tools/bench_localization_robustness.py --split tuning --sweep "min_confidence=0.3;walk_steps=0"
                                                     (compare settings of ours: tuning worlds only)
 
 Worlds: a family of generated worlds, one per seed (``world_spec``): a ring corridor 3 m wide
 around a central block (route: most of the way around, rounded 90-degree turns), an open room with
 pillars (an S-curve or an ellipse) or a room with furniture (a zig-zag out and another
-back, rounded turns, or most of an ellipse; no route comes back to where it started); the seed draws the sizes, the shape, the pillars, the
+back, rounded turns, or most of an ellipse; no route comes back to where it started); the
+seed draws the sizes, the shape, the pillars, the
 furniture and every texture. The family is split ONCE: ``TUNING_SEEDS`` (0-5) are the worlds
 every parameter of the localizer was chosen on (the acceptance model is fitted on them with
 ``--calibrate``), ``TEST_SEEDS`` (6-11) are never used to choose anything; this script reports
@@ -640,7 +642,8 @@ def main() -> None:
                     help="fit the acceptance model on the tuning worlds and print it (with --split tuning)")
     ap.add_argument("--stride", type=int, default=1, help="--calibrate: fit on every n-th query (a lighter fit)")
     ap.add_argument("--sweep", default="",
-                    help="tuning only: compare settings of ours, e.g. 'min_confidence=0.3;min_confidence=0.5,walk_steps=0'")
+                    help="tuning only: compare settings of ours, "
+                         "e.g. 'min_confidence=0.3;min_confidence=0.5,walk_steps=0'")
     ap.add_argument("--base", type=int, default=12, help="base points per world (each 20 grid queries)")
     ap.add_argument("--outside", type=int, default=20, help="views outside the memory per world")
     ap.add_argument("--reverse", type=int, default=6, help="views facing backwards on the path per world")
@@ -649,10 +652,12 @@ def main() -> None:
                     help="also run ours on features of this many corners per query (0: not)")
     ap.add_argument("--cache", default=str(Path(os.environ.get("VMRT_CACHE", Path.home() / ".cache" / "vmrt"))
                                            / "bench_localization_robustness"),
-                    help="folder of the rendered views and memories (default $VMRT_CACHE/bench_localization_robustness)")
+                    help="folder of the rendered views and memories "
+                         "(default $VMRT_CACHE/bench_localization_robustness)")
     a = ap.parse_args()
     if a.calibrate and a.split != "tuning":
-        raise SystemExit("bench_localization_robustness: --calibrate fits on the tuning worlds only: add --split tuning")
+        raise SystemExit("bench_localization_robustness: --calibrate fits on the tuning worlds only: "
+                         "add --split tuning")
     cache = Path(a.cache)
     t0 = time.time()
 

@@ -1,17 +1,17 @@
 """Localization plugin: Algorithm 2 against a visual memory, as a Zenoh queryable.
 
 Service ``localization/localize`` (LocalizeRequest -> LocalizeReply): the request's image,
-or, when it carries none, the latest camera frame, is localized against the memory: with
-``source: features`` the latest ``perception/features`` (one extraction per frame for the
-whole session: the perception node's points and descriptors), with ``source: image`` the
-latest ``camera/top/image`` (features extracted here) (``params.memory``, a folder written by ``vmrt memory build``) with the
-request's ``target`` for the branch rule. An image of another size than the memory's key
-images is rescaled to the memory's camera with its ``K`` when the aspect ratio matches,
-refused (``ok=False``, rule ``error``) otherwise; so are features of another image size
-(descriptors do not rescale). The reply carries the chosen key
-image, the rule that decided, its confidence (``confidence``, also in ``text``), and one
-diagnostics dict per compared key image (matches, direction, distance, confidence,
-whether it was one of the two candidates); "not localized" is ``ok=False``.
+or, when it carries none, the latest camera frame, is localized against the memory
+(``params.memory``, a folder written by ``vmrt memory build``), with the request's ``target``
+for the branch rule. With ``source: features`` the frame is the latest ``perception/features``
+(one extraction per frame for the whole session: the perception node's points and
+descriptors), with ``source: image`` the latest ``camera/top/image`` (features extracted
+here). An image of another size than the memory's key images is rescaled to the memory's
+camera with its ``K`` when the aspect ratio matches, refused (``ok=False``, rule ``error``)
+otherwise; so are features of another image size (descriptors do not rescale). The reply
+carries the chosen key image, the rule that decided, its confidence (``confidence``, also in
+``text``), and one diagnostics dict per compared key image (matches, direction, distance,
+confidence, whether it was one of the two candidates); "not localized" is ``ok=False``.
 """
 
 from __future__ import annotations
@@ -23,7 +23,6 @@ from pydantic import Field
 from vmrt import messages as m
 from vmrt.memory.localization import LocalizerParams
 from vmrt.plugin import Input, Service, plugin
-
 from vmrt_plugins.memory_params import MemoryParams, PlannerParams
 
 _LOC = LocalizerParams()
