@@ -231,6 +231,10 @@ def _radius(rows: list[dict], bands) -> float | str:
     return r if r < bands[-1] else f">= {bands[-1]:g}"
 
 
+def _radius_cell(r: float | str) -> str:
+    return f"{r:g}" if isinstance(r, float) else r  # 1.25, not the table's one decimal
+
+
 def _summary(rows: list[dict]) -> dict:
     c = Counter(r["class"] for r in rows)
     n = len(rows)
@@ -257,10 +261,11 @@ def _result(ctx: Context, rows: list[dict], memories, geos, paths, bands) -> Res
         for p in paths:
             ps = head[proc]["per_path"][p]
             table_rows.append([p, proc, ps["starts"], ps["forward_pct"], ps["backward_pct"], ps["failure_pct"],
-                               f"{ps['not_localized']} / {ps['wrong']}", ps["working_radius_m"], ps["median_ms"]])
+                               f"{ps['not_localized']} / {ps['wrong']}", _radius_cell(ps["working_radius_m"]),
+                               ps["median_ms"]])
         table_rows.append([f"**all {len(paths)}**", f"**{proc}**", s["starts"], s["forward_pct"], s["backward_pct"],
-                           s["failure_pct"], f"{s['not_localized']} / {s['wrong']}", head[proc]["working_radius_m"],
-                           s["median_ms"]])
+                           s["failure_pct"], f"{s['not_localized']} / {s['wrong']}",
+                           _radius_cell(head[proc]["working_radius_m"]), s["median_ms"]])
     table_rows.append(["paper (Nao, 3 paths)", "exhaustive", "-", f"> {PAPER['localization_forward_pct']:g}",
                        PAPER["localization_backward_pct"], PAPER["localization_failure_pct"], "0 / -",
                        f"~{PAPER['working_radius_m']:g}", "~7000 (90 key images)"])

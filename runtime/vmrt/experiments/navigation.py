@@ -13,7 +13,7 @@ once and cached). Runs, each one session of ``vmrt up`` with its own namespace:
 3. **Random starts**: 0.3-0.7 m off the path on either side, heading within 10 degrees,
    each about 2.5 m from its target, on the kinematic simulator (the base moved by the
    servoing node, with the gait's sway): PBVS, and IBVS on the first few. Dynamic walking
-   costs 2-4 min of wall time per run here, the kinematic base under 1 min: the
+   costs 1-3 min of wall time per run here, the kinematic base 0.5-1.5 min: the
    distribution comes from the kinematic runs, said so in the table.
 
 ``--quick``: one kinematic PBVS run on the open room's ``line`` (the memory of experiment
@@ -291,7 +291,7 @@ def _result(ctx: Context, rows: list[dict], mem, geo, todo) -> Result:
         table += "\n\nNot arrived: " + "; ".join(f"{r['name']} ({r['outcome']}: {r['text'] or 'no report'})"
                                                   for r in failures) + "."
     head["failures"] = [{"name": r["name"], "outcome": r["outcome"], "text": r["text"]} for r in failures]
-    note = ("Every run is `vmrt up` with all stages as processes. Dynamic walking costs 2-4 min of wall time per "
+    note = ("Every run is `vmrt up` with all stages as processes. Dynamic walking costs 1-3 min of wall time per "
             "run on this machine, so the distribution over random starts is measured on the kinematic base "
             "(holonomic, with the gait sway), and dynamic walking on the Fig. 5 path and on one leg per stack.")
     figs = []
