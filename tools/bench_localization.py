@@ -61,22 +61,12 @@ KINDS = ("return", "same_world", "same_layout", "other_world")
 CHUNK = 250  # padding views rendered per world instance (and per cached chunk)
 PADDING_VERSION = 1  # bump when the way padding is made changes (invalidates the cache)
 ROUTE = ("corridor", "serpentine")
-# LocalizerParams fields this benchmark knows; paper_params() decides each of them
-KNOWN_PARAMS = {"mu", "mode", "shortlist", "ratio", "homography_method", "coincident_distance", "planner",
-                "cost", "lazy", "expand"}
-
-
 def paper_params():
-    """Algorithm 2 as published: exhaustive, every homography, no acceptance extras."""
+    """Algorithm 2 as published: every key image, every homography, none of our additions
+    (``LocalizerParams.paper()``: one definition for every benchmark and experiment)."""
     from vmrt.memory import LocalizerParams
 
-    unknown = {f.name for f in dataclasses.fields(LocalizerParams)} - KNOWN_PARAMS
-    if unknown:  # a new option may be an extra that the paper's row must turn off
-        print(f"bench_localization: LocalizerParams has options this benchmark does not know: {sorted(unknown)}; "
-              "check that paper_params() keeps the paper's procedure", file=sys.stderr)
-    # mode: line 1 over every key image; lazy=False: lines 3-8 for every one of them;
-    # coincident_distance=0: line 6 is the sign of t_z alone
-    return LocalizerParams(mode="exhaustive", lazy=False, coincident_distance=0.0)
+    return LocalizerParams.paper()
 
 
 @dataclass
