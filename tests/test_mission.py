@@ -252,6 +252,30 @@ def test_final_error_and_report(memory_dir, tmp_path):
     assert (tmp_path / "report" / "mission.png").stat().st_size > 10_000
 
 
+def test_an_unknown_target_after_a_walked_goal_is_reported_without_the_old_path(memory_dir, tmp_path):
+    """A goal to a place not in the memory, sent after a goal the robot walked: the report of
+    the failed goal holds no trajectory of the old one, and writing it never ends the node."""
+    robot = Robot(memory_dir, localized=4)
+    node = _node(memory_dir, robot, target="5", report_dir=str(tmp_path / "report"))
+    node.advance(0.2)
+    T = planar_pose(2.53, 0.04, np.radians(1.0), 0.5) @ OPTICAL
+    for _ in range(3):
+        node.feed("camera_pose", m.Pose.from_matrix(T, stamp=node.now()))
+        node.advance(0.3)
+    _servo(node, "arrived", 1, [4, 5])
+    _settle(node)
+    node.request("goto", m.GotoRequest(target="kitchen"))
+    node.advance(0.2)
+    assert node.replies[-1].ok is False
+    import json
+
+    doc = json.loads((tmp_path / "report" / "mission.json").read_text())
+    assert doc["outcome"] == "failed" and doc["target_id"] == -1 and doc["trajectory"] == []
+    node.request("goto", m.GotoRequest(target="main:end"))  # the node still takes goals
+    node.advance(0.2)
+    assert node.replies[-1].ok
+
+
 def test_camera_pose_error():
     a = planar_pose(1.0, 2.0, 0.3, 0.5) @ OPTICAL
     b = planar_pose(1.03, 2.04, 0.3 + np.radians(2.0), 0.45) @ OPTICAL

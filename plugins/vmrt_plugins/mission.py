@@ -122,6 +122,7 @@ class Mission:
     def start(self, target: str, now: float) -> m.Reply:
         """A new goal (replacing any current one); refused at once if the target is unknown."""
         self.n_goals += 1
+        self.trajectory = []  # the walked path of this goal (a long session holds many)
         try:
             tid = self.mem.resolve_place(target)
         except VmrtError as e:
@@ -130,7 +131,6 @@ class Mission:
             self._finish("failed", str(e), now)
             return m.Reply(ok=False, text=str(e), data={"goal_id": g.goal_id})
         self.goal = Goal(self.n_goals, str(target), tid, now)
-        self.trajectory = []  # the walked path of this goal (a long session holds many)
         self.attempts = 0
         self._event("goal", f"goal {self.goal.goal_id}: {target} (key image {tid})")
         self._set_stage("localizing", now)
@@ -312,7 +312,8 @@ class Mission:
             start = (xy[0, 0], xy[0, 1], _yaw_at(xy, 0))
             end = (xy[-1, 0], xy[-1, 1], _yaw_at(xy, -1)) if self.camera_T is None else (
                 xy[-1, 0], xy[-1, 1], math.atan2(self.camera_T[1, 2], self.camera_T[0, 2]))
-            out.append(plot_memory(self.mem, folder / "mission.png", path=g.path, target=g.target_id,
+            out.append(plot_memory(self.mem, folder / "mission.png", path=g.path,
+                                   target=g.target_id if g.target_id in self.mem.graph else None,
                                    localized=g.path[0] if g.path else None, trajectory=xy, query_pose=start,
                                    end_pose=end, title=f"goal {g.target}: {g.outcome}"
                                    + (f", final error {err[0] * 100:.1f} cm, {math.degrees(err[1]):.1f} deg"
@@ -399,5 +400,8 @@ def _conclude(node, mission: Mission, g: Goal, params: MissionParams) -> None:
         node.log.info("mission: final camera error %.1f cm, %.2f deg (against key image %d's taught pose)",
                       err[0] * 100, math.degrees(err[1]), g.target_id)
     if params.report_dir:
-        for p in mission.report(Path(params.report_dir).expanduser()):
-            node.log.info("mission: wrote %s", p)
+        try:
+            for p in mission.report(Path(params.report_dir).expanduser()):
+                node.log.info("mission: wrote %s", p)
+        except (OSError, VmrtError) as e:  # a report that cannot be written never ends the mission
+            node.log.warning("mission: no report written to %s: %s", params.report_dir, e)
