@@ -2,7 +2,7 @@
 
 Run:  python tools/bench_localization.py [--sizes 90,500,5000] [--queries 40]
           [--paper-queries-large 10] [--cache DIR]
-      python tools/bench_localization.py --quick    (90 and 200 key images, 8 queries; about a minute)
+      python tools/bench_localization.py --quick    (90 and 120 key images, 8 queries; about 30 s)
 
 The two procedures compared (``vs_baseline`` = ours / paper, median time per query at the
 largest size):
@@ -304,8 +304,8 @@ def _failures(r: dict) -> str:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--quick", action="store_true", help="90 and 200 key images, 8 queries")
-    ap.add_argument("--sizes", default=None, help="memory sizes (default 90,500,5000; quick 90,200)")
+    ap.add_argument("--quick", action="store_true", help="90 and 120 key images, 8 queries")
+    ap.add_argument("--sizes", default=None, help="memory sizes (default 90,500,5000; quick 90,120)")
     ap.add_argument("--queries", type=int, default=None, help="default 40; quick 8")
     ap.add_argument("--paper-queries-large", type=int, default=10,
                     help="queries for the paper's procedure above 1,000 key images")
@@ -316,7 +316,7 @@ def main() -> None:
     from vmrt.memory import LocalizerParams
     from vmrt.memory.retrieval import BowIndex
 
-    sizes = [int(s) for s in (a.sizes or ("90,200" if a.quick else "90,500,5000")).split(",")]
+    sizes = [int(s) for s in (a.sizes or ("90,120" if a.quick else "90,500,5000")).split(",")]
     n_q = a.queries or (8 if a.quick else 40)
     cache = Path(a.cache)
     cache.mkdir(parents=True, exist_ok=True)
