@@ -502,7 +502,7 @@ class LocalizerParams:
     shortlist: int = 8
     ratio: float = 0.8
     homography_method: str = "virtual_plane"
-    coincident_distance: float = 0.05
+    coincident_distance: float = 0.02  # on the tuning worlds 0.05 cost sign accuracy (docs/memory.md)
     planner: str = "dijkstra"
     cost: CostParams = field(default_factory=CostParams)
     lazy: bool = True
