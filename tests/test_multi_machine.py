@@ -29,6 +29,8 @@ from pathlib import Path
 
 import pytest
 
+from vmrt.testing import process_gone, wait_until
+
 ROOT = Path(__file__).parent.parent
 EXAMPLE = ROOT / "configs" / "multi_machine"
 PIPELINE = Path(__file__).parent / "assets" / "runtime" / "pipeline.yaml"
@@ -38,26 +40,6 @@ needs_openssl = pytest.mark.skipif(shutil.which("openssl") is None, reason="open
 
 
 # --------------------------------------------------------------------------- helpers
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:  # a zombie still answers kill(0)
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
-    except OSError:
-        return True
-
-
-def _wait(pred, timeout: float, step: float = 0.1) -> bool:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 def example_copy(dest: Path, *router_names: str) -> Path:
@@ -445,11 +427,11 @@ def test_a_session_across_two_hosts_through_the_router(tmp_path, where):
         try:
             procs.append(robot.popen([sys.executable, "-m", "vmrt", "router", "--zenoh-config", str(router_conf),
                                       "--log", f"{ROUTER_LOG},{ACL_TRACE}"], logs["router"], cwd=repo))
-            assert _wait(lambda: "listening on" in logs["router"].read_text(), 20), logs["router"].read_text()
+            assert wait_until(lambda: "listening on" in logs["router"].read_text(), 20), logs["router"].read_text()
             for h in (robot, ws):
                 procs.append(h.popen([sys.executable, "-m", "vmrt", "up", str(host_config(repo, h.name, router)),
                                       "--host", h.name, "--no-table"], logs[h.name], cwd=repo))
-            up = _wait(lambda: "mission: remote up" in logs["robot"].read_text()
+            up = wait_until(lambda: "mission: remote up" in logs["robot"].read_text()
                        and logs["robot"].read_text().count("running (pid") == 2
                        and "servoing: remote up" in logs["workstation"].read_text(), 45)
             assert up, logs["robot"].read_text()[-2000:] + logs["workstation"].read_text()[-2000:]
@@ -462,7 +444,7 @@ def test_a_session_across_two_hosts_through_the_router(tmp_path, where):
             assert host_password not in session_file.read_text() and "vmrt-nao" in session_file.read_text()
             on_robot = probe(robot, repo, logs["probe_robot"], "robot", "workstation_done")
             procs.append(on_robot)
-            assert _wait(lambda: "READY" in logs["probe_robot"].read_text(), 30), logs["probe_robot"].read_text()
+            assert wait_until(lambda: "READY" in logs["probe_robot"].read_text(), 30), logs["probe_robot"].read_text()
             on_ws = probe(ws, repo, logs["probe_ws"], "workstation", router)
             procs.append(on_ws)
             ws_code = on_ws.wait(60)
@@ -471,7 +453,7 @@ def test_a_session_across_two_hosts_through_the_router(tmp_path, where):
                 logs["probe_ws"].read_text()[-2000:] + logs["probe_robot"].read_text()[-2000:]
         finally:
             _stop(procs)
-        assert all(_gone(p.pid) for p in procs)
+        assert all(process_gone(p.pid) for p in procs)
         r, w, router_log = _result(logs["probe_robot"]), _result(logs["probe_ws"]), logs["router"].read_text()
 
     # the router listened where its config file says, over TLS, demanding certificates and passwords

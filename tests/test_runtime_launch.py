@@ -21,20 +21,9 @@ from vmrt import messages as m
 from vmrt.config import load_config
 from vmrt.launcher import Launcher
 from vmrt.node import call_service
+from vmrt.testing import process_gone, wait_until
 
 RT = Path(__file__).parent / "assets" / "runtime"
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    # a zombie still answers kill(0): check its state
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
-    except OSError:
-        return True
 
 
 def _group_gone(pgid: int) -> bool:
@@ -43,15 +32,6 @@ def _group_gone(pgid: int) -> bool:
     except ProcessLookupError:
         return True
     return False
-
-
-def _wait(pred, timeout: float, step: float = 0.05) -> bool:
-    t0 = time.monotonic()
-    while time.monotonic() - t0 < timeout:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
 
 
 class Session:
@@ -94,16 +74,16 @@ class Session:
 
 def test_messages_flow_between_processes():
     with Session(RT / "pipeline.yaml") as s:
-        assert _wait(lambda: all(n.state == "running" for n in s.launcher.nodes.values()), 20)
-        assert _wait(lambda: s.count_or_zero() > 20, 20), "the counter received no relayed messages"
+        assert wait_until(lambda: all(n.state == "running" for n in s.launcher.nodes.values()), 20)
+        assert wait_until(lambda: s.count_or_zero() > 20, 20), "the counter received no relayed messages"
         c1 = s.count()
         time.sleep(0.5)
         assert s.count() > c1  # still flowing
-        assert _wait(lambda: s.launcher.nodes["ticker"].rate_out > 20, 5)  # status rates reach the table
+        assert wait_until(lambda: s.launcher.nodes["ticker"].rate_out > 20, 5)  # status rates reach the table
         pids = s.pids()
         groups = list(pids)
     for pid in pids:
-        assert _gone(pid)
+        assert process_gone(pid)
     for g in groups:
         assert _group_gone(g)
 
@@ -111,21 +91,21 @@ def test_messages_flow_between_processes():
 def test_sigkilled_node_is_restarted_and_flow_resumes():
     with Session(RT / "pipeline.yaml") as s:
         relay = s.launcher.nodes["relay"]
-        assert _wait(lambda: s.count_or_zero() > 10, 20)
+        assert wait_until(lambda: s.count_or_zero() > 10, 20)
         old_pid = relay.pid
         os.kill(old_pid, signal.SIGKILL)
         t0 = time.monotonic()
-        assert _wait(lambda: "backoff" in relay.history, 2.0)
+        assert wait_until(lambda: "backoff" in relay.history, 2.0)
         detected = time.monotonic() - t0
         assert detected < 1.0, f"death seen after {detected:.2f} s"
-        assert _wait(lambda: relay.state == "running" and relay.pid != old_pid, 20)
+        assert wait_until(lambda: relay.state == "running" and relay.pid != old_pid, 20)
         assert relay.restarts == 1
         c1 = s.count()
-        assert _wait(lambda: s.count() > c1 + 10, 20), "flow did not resume after the restart"
+        assert wait_until(lambda: s.count() > c1 + 10, 20), "flow did not resume after the restart"
         # the other nodes kept running
         assert s.launcher.nodes["ticker"].restarts == 0 and s.launcher.nodes["counter"].restarts == 0
         pids = s.pids()
-    assert all(_gone(p) for p in pids + [old_pid])
+    assert all(process_gone(p) for p in pids + [old_pid])
 
 
 def _start_vmrt_up(config: Path, *extra: str) -> tuple[subprocess.Popen, list[str]]:
@@ -154,7 +134,7 @@ def _node_pids(lines: list[str]) -> dict[str, int]:
 def test_sigterm_to_launcher_leaves_no_process(config, nodes):
     proc, lines = _start_vmrt_up(RT / config)
     try:
-        assert _wait(lambda: len(_node_pids(lines)) == nodes, 30), "\n".join(lines)
+        assert wait_until(lambda: len(_node_pids(lines)) == nodes, 30), "\n".join(lines)
         pids = _node_pids(lines)
         time.sleep(0.5)
         t0 = time.monotonic()
@@ -167,7 +147,7 @@ def test_sigterm_to_launcher_leaves_no_process(config, nodes):
             proc.wait()
     assert code == 0, "\n".join(lines)
     for name, pid in pids.items():
-        assert _gone(pid), f"{name} (pid {pid}) survived the launcher"
+        assert process_gone(pid), f"{name} (pid {pid}) survived the launcher"
         assert _group_gone(pid)
     if config == "stubborn.yaml":
         assert any("ignored SIGTERM" in ln for ln in lines), "\n".join(lines)
@@ -177,11 +157,11 @@ def test_sigterm_to_launcher_leaves_no_process(config, nodes):
 def test_sigkill_to_launcher_leaves_no_orphan():
     proc, lines = _start_vmrt_up(RT / "pipeline.yaml")
     try:
-        assert _wait(lambda: len(_node_pids(lines)) == 3, 30), "\n".join(lines)
+        assert wait_until(lambda: len(_node_pids(lines)) == 3, 30), "\n".join(lines)
         pids = _node_pids(lines)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(10)
-        assert _wait(lambda: all(_gone(p) for p in pids.values()), 5), pids
+        assert wait_until(lambda: all(process_gone(p) for p in pids.values()), 5), pids
     finally:
         for p in _node_pids(lines).values():  # belt and braces: never leave anything running
             try:
@@ -206,12 +186,12 @@ def test_duration_run_exits_zero():
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGKILL)
             proc.wait()
-    assert all(_gone(p) for p in _node_pids(lines).values())
+    assert all(process_gone(p) for p in _node_pids(lines).values())
 
 
 def test_garbage_on_a_key_is_counted_not_fatal():
     with Session(RT / "pipeline.yaml") as s:
-        assert _wait(lambda: s.count_or_zero() > 10, 20)
+        assert wait_until(lambda: s.count_or_zero() > 10, 20)
         relay = s.launcher.nodes["relay"]
         pid = relay.pid
         key = bus.key(s.cfg.namespace, "example/ticks")
@@ -219,8 +199,8 @@ def test_garbage_on_a_key_is_counted_not_fatal():
             s.zs.put(key, b"\x00garbage" * i)  # no vmrt header at all
             s.zs.put(key, b"", attachment=b"\xc1\xc1not msgpack")  # a broken header
         c1 = s.count()
-        assert _wait(lambda: s.count() > c1 + 10, 10), "the flow stopped after garbage"
-        assert _wait(lambda: relay.status is not None and relay.status.decode_errors.get(key, 0) >= 40, 5), \
+        assert wait_until(lambda: s.count() > c1 + 10, 10), "the flow stopped after garbage"
+        assert wait_until(lambda: relay.status is not None and relay.status.decode_errors.get(key, 0) >= 40, 5), \
             relay.status
         assert relay.pid == pid and relay.restarts == 0 and relay.state == "running"
 
@@ -244,9 +224,9 @@ def test_session_through_a_router():
                     except Exception:
                         return 0
 
-                assert _wait(lambda: count() > 10, 20)
+                assert wait_until(lambda: count() > 10, 20)
                 c1 = count()
-                assert _wait(lambda: count() > c1, 10)
+                assert wait_until(lambda: count() > c1, 10)
             finally:
                 client.close()
     finally:
@@ -256,7 +236,7 @@ def test_session_through_a_router():
         except subprocess.TimeoutExpired:
             os.killpg(router.pid, signal.SIGKILL)
             router.wait()
-    assert _gone(router.pid)
+    assert process_gone(router.pid)
 
 
 def test_zenoh_config_file_is_used(tmp_path):
@@ -288,7 +268,7 @@ def test_restarts_are_bounded_and_failure_is_exit_1():
     assert "restarting in 0.2 s (1/2)" in text and "restarting in 0.4 s (2/2)" in text, text  # backoff doubles
     assert "gave up after 2 restarts" in text, text
     assert "crasher: crashing as asked" in text  # the node's own traceback, prefixed with its name
-    assert all(_gone(p) for p in _node_pids(lines).values())
+    assert all(process_gone(p) for p in _node_pids(lines).values())
 
 
 def _vmrt(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
@@ -300,7 +280,7 @@ def test_bus_tools_on_a_live_session():
     import json as _json
 
     with Session(RT / "pipeline.yaml") as s:
-        assert _wait(lambda: s.count_or_zero() > 10, 20)
+        assert wait_until(lambda: s.count_or_zero() > 10, 20)
         ns = ["--namespace", s.cfg.namespace]
         r = _vmrt("topics", "--duration", "2", "--json", *ns)
         assert r.returncode == 0, r.stderr
@@ -351,17 +331,17 @@ def test_one_config_across_two_hosts():
         t = threading.Thread(target=laptop.wait, daemon=True)
         t.start()
         try:
-            assert _wait(lambda: s.count_or_zero() > 10, 30), "no flow from the laptop's ticker"
-            assert _wait(lambda: s.launcher.nodes["ticker"].state == "remote up", 5)
+            assert wait_until(lambda: s.count_or_zero() > 10, 30), "no flow from the laptop's ticker"
+            assert wait_until(lambda: s.launcher.nodes["ticker"].state == "remote up", 5)
             assert laptop.nodes["relay"].state == "remote up" and laptop.nodes["counter"].state == "remote up"
             assert s.launcher.nodes["ticker"].pid is None  # not launched here
         finally:
             laptop.request_stop()
             t.join(10)
             laptop.shutdown()
-        assert _wait(lambda: s.launcher.nodes["ticker"].state == "remote down", 5)
+        assert wait_until(lambda: s.launcher.nodes["ticker"].state == "remote down", 5)
         pids = s.pids() + [n.pid for n in laptop.nodes.values() if n.pid]
-    assert all(_gone(p) for p in pids)
+    assert all(process_gone(p) for p in pids)
 
 
 def test_status_table_renders():
@@ -389,7 +369,7 @@ def test_node_waiting_for_sim_time_stops_on_sigterm():
     ends it at once, not after the grace period's SIGKILL."""
     proc, lines = _start_vmrt_up(RT / "simtime.yaml")
     try:
-        assert _wait(lambda: len(_node_pids(lines)) == 1, 30), "\n".join(lines)
+        assert wait_until(lambda: len(_node_pids(lines)) == 1, 30), "\n".join(lines)
         time.sleep(0.5)
         t0 = time.monotonic()
         proc.send_signal(signal.SIGTERM)
@@ -401,7 +381,7 @@ def test_node_waiting_for_sim_time_stops_on_sigterm():
             proc.wait()
     assert not any("ignored SIGTERM" in ln for ln in lines), "\n".join(lines)
     assert took < 4.0  # grace_s is 5: it stopped on SIGTERM itself
-    assert all(_gone(p) for p in _node_pids(lines).values())
+    assert all(process_gone(p) for p in _node_pids(lines).values())
 
 
 @pytest.mark.parametrize("ender, code", [
@@ -438,18 +418,18 @@ def test_a_stopped_node_is_seen_stalled_and_restarted(tmp_path):
         {"name": "relay", "plugin": "relay"}]}))
     proc, lines = _start_vmrt_up(cfg, "--duration", "40")
     try:
-        assert _wait(lambda: "ticker" in _node_pids(lines), 30), "\n".join(lines)
+        assert wait_until(lambda: "ticker" in _node_pids(lines), 30), "\n".join(lines)
         pid = _node_pids(lines)["ticker"]
         time.sleep(1.0)
         os.kill(pid, signal.SIGSTOP)
-        assert _wait(lambda: any("ticker" in line and "stalled: no liveliness or status" in line for line in lines),
-                     20), "\n".join(lines)
-        assert _wait(lambda: _node_pids(lines).get("ticker", pid) != pid
+        stalled = "stalled: no liveliness or status"
+        assert wait_until(lambda: any("ticker" in line and stalled in line for line in lines), 20), "\n".join(lines)
+        assert wait_until(lambda: _node_pids(lines).get("ticker", pid) != pid
                      or sum("ticker: running" in line for line in lines) >= 2, 20), "\n".join(lines)
     finally:
         os.killpg(proc.pid, signal.SIGTERM)
         proc.wait(60)
-    assert _gone(pid)
+    assert process_gone(pid)
     assert proc.returncode == 0, "\n".join(lines)
 
 
@@ -467,7 +447,7 @@ def test_exit_status_counts_a_node_waiting_to_restart_and_survives_a_forged_stat
          "restart": {"policy": "on-failure", "max_restarts": 5, "backoff_s": 60, "backoff_max_s": 60}}]}))
     proc, lines = _start_vmrt_up(cfg, "--duration", "12")
     try:
-        assert _wait(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines)
+        assert wait_until(lambda: any("boom" in line and "restarting in 60.0 s" in line for line in lines)
                      and "ticker" in _node_pids(lines), 30), "\n".join(lines)
         s = bus.open_session(bus.tool_settings("backofftest", None))
         try:

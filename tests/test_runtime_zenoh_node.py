@@ -3,6 +3,7 @@ and what is copied."""
 
 from __future__ import annotations
 
+import functools
 import json
 import time
 
@@ -13,7 +14,9 @@ from vmrt import bus, codec
 from vmrt import messages as m
 from vmrt.node import ZenohNode
 from vmrt.plugin import Input, Output, plugin
-from vmrt.testing import FakeSample
+from vmrt.testing import FakeSample, wait_until
+
+_wait = functools.partial(wait_until, timeout=5.0, step=0.01)  # these waits are for in-process messages
 
 
 @plugin(name="test_sink", inputs={"image": Input("camera/top/image", m.Image, queue=1)})
@@ -32,15 +35,6 @@ def _put(session, key: str, msg: m.Message) -> None:
     """Publish ``msg`` on ``key`` as a vmrt node does (header as the attachment)."""
     header, payload = codec.encode(msg)
     session.put(key, payload, attachment=header)
-
-
-def _wait(cond, timeout=5.0):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def test_latest_only_input_copies_only_the_image_it_delivers(session, monkeypatch):

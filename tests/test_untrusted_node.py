@@ -4,7 +4,7 @@ counted and logged once per key like garbage, and never reaches the plugin."""
 
 from __future__ import annotations
 
-import time
+import functools
 
 import msgpack
 import numpy as np
@@ -14,6 +14,9 @@ from vmrt import bus, codec
 from vmrt import messages as m
 from vmrt.node import ZenohNode
 from vmrt.plugin import Input, plugin
+from vmrt.testing import wait_until
+
+_wait = functools.partial(wait_until, timeout=5.0, step=0.01)  # these waits are for in-process messages
 
 
 @plugin(name="test_cmd_sink", inputs={"cmd": Input("cmd/base_velocity", m.VelocityCommand, queue=16),
@@ -27,15 +30,6 @@ def session():
     s = bus.open_session(bus.ZenohSettings(listen=[f"tcp/127.0.0.1:{bus.free_tcp_port()}"]))
     yield s
     s.close()
-
-
-def _wait(cond, timeout=5.0):
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if cond():
-            return True
-        time.sleep(0.01)
-    return False
 
 
 def _raw(cls, values) -> bytes:

@@ -21,28 +21,9 @@ from vmrt import messages as m
 from vmrt.config import load_config
 from vmrt.launcher import Launcher
 from vmrt.recording.reader import Recording
+from vmrt.testing import process_gone, wait_until
 
 ASSETS = Path(__file__).parent / "assets" / "untrusted"
-
-
-def _wait(pred, timeout: float, step: float = 0.05) -> bool:
-    t_end = time.monotonic() + timeout
-    while time.monotonic() < t_end:
-        if pred():
-            return True
-        time.sleep(step)
-    return pred()
-
-
-def _gone(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return True
-    try:  # a zombie still answers kill(0)
-        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
-    except OSError:
-        return True
 
 
 class _Session:
@@ -62,7 +43,7 @@ class _Session:
         self.launcher.start()
         self.thread.start()
         self.zs = bus.open_session(self.launcher.node_settings())
-        assert _wait(lambda: all(n.state == "running" for n in self.launcher.nodes.values()), 30), \
+        assert wait_until(lambda: all(n.state == "running" for n in self.launcher.nodes.values()), 30), \
             {k: n.state for k, n in self.launcher.nodes.items()}
         self.pids = [n.pid for n in self.launcher.nodes.values()]
         return self
@@ -80,7 +61,7 @@ class _Session:
         if self.zs is not None:
             self.zs.close()
         self.launcher.shutdown()
-        assert all(_gone(p) for p in self.pids)
+        assert all(process_gone(p) for p in self.pids)
 
 
 def _forged(cls, **fields) -> bytes:
@@ -110,7 +91,7 @@ def test_forged_commands_into_a_running_kinematic_simulator():
         forged += [_forged(m.VelocityCommand, stamp="now")]
         silly = [codec.encode(m.VelocityCommand(vx=v))[0] for v in (float("nan"), float("inf"))]
         silly.append(codec.encode(m.VelocityCommand(vx=1000.0))[0])
-        assert _wait(lambda: len(poses) > 5, 20), "no ground truth from the simulator"
+        assert wait_until(lambda: len(poses) > 5, 20), "no ground truth from the simulator"
         for i in range(60):  # 3 s at 20 Hz: good commands, the forged ones in between
             pub.put(good[1], attachment=good[0])
             if i % 6 == 3:
@@ -125,7 +106,7 @@ def test_forged_commands_into_a_running_kinematic_simulator():
                     and st.rejected.get("base_velocity: non-finite, refused", 0) == 2
                     and st.rejected.get("base_velocity: over the limits, saturated", 0) == 1)
 
-        assert _wait(counted, 5), statuses[-1:] or "no status"
+        assert wait_until(counted, 5), statuses[-1:] or "no status"
         assert sim.state == "running" and sim.pid == pid and sim.restarts == 0
         pose_sub.undeclare()
         xy = [p.position[:2] for p in poses]

@@ -11,12 +11,17 @@ Time is simulated: :meth:`MockNode.advance` moves the session clock and fires ti
 Raw samples (the recorder's, the live view's inputs) are fed with :meth:`MockNode.feed_raw`;
 raw publications land in :attr:`MockNode.raw_sent`.
 :class:`FakeSample` stands in for a Zenoh sample where a receiving path is tested alone.
+:func:`wait_until` and :func:`process_gone` are what a test of real processes polls with.
 """
 
 from __future__ import annotations
 
 import collections
+import os
 import threading
+import time
+from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from vmrt import bus
@@ -182,3 +187,26 @@ class FakeSample:
         self.key_expr = key
         self.attachment = None if header is None else FakeZBytes(header)
         self.payload = FakeZBytes(payload)
+
+
+def wait_until(pred: Callable[[], Any], timeout: float, step: float = 0.05) -> bool:
+    """Poll ``pred`` every ``step`` s until it holds or ``timeout`` s have passed; its answer
+    at the deadline then."""
+    t_end = time.monotonic() + timeout
+    while time.monotonic() < t_end:
+        if pred():
+            return True
+        time.sleep(step)
+    return bool(pred())
+
+
+def process_gone(pid: int) -> bool:
+    """Whether process ``pid`` has exited (a zombie, which still answers kill(0), counts as gone)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return True
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
+    except OSError:
+        return True
