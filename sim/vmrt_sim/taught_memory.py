@@ -18,34 +18,38 @@ from vmrt.errors import VmrtError
 def sim_frames(spec: TeachSpec, progress=None) -> list:
     """Teach frames from the simulator; ``spec.route`` is one route name or several, comma
     separated (one branch each, taught as a RouteGraph)."""
-    from vmrt_sim.routes import RouteGraph
     from vmrt_sim.teach import teach_route
-    from vmrt_sim.worlds import build_world
 
-    w = build_world(spec.world, seed=spec.seed)
-    routes = w.routes
-    names = [r.strip() for r in spec.route.split(",") if r.strip()]
-    for r in names:
-        if r not in routes:
-            raise VmrtError(f"route: world {spec.world!r} has no route {r!r} (routes: {', '.join(routes)})")
-    target = routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=spec.route)
+    w, target = teach_world(spec)
     drive = {k: v for k, v in (("speed", spec.speed), ("frame_hz", spec.frame_hz)) if v is not None}
     return teach_route(w, target, seed=spec.seed, progress=progress, camera=teach_camera(spec), **drive).frames
 
 
-def check_teach(spec: TeachSpec) -> None:
-    """What ``vmrt check`` can tell of a teach spec before anything runs: the world builds,
-    its routes hold the named ones, the camera model is valid (VmrtError naming the key)."""
+def teach_world(spec: TeachSpec):
+    """The world of ``spec`` and the route (or RouteGraph of several) to drive in it; a
+    VmrtError starting with ``world:`` or ``route:`` when either is not there."""
+    from vmrt_sim.routes import RouteGraph
     from vmrt_sim.worlds import build_world
 
     try:
         w = build_world(spec.world, seed=spec.seed)
     except VmrtError as e:
-        raise VmrtError(f"memory.teach.world: {e}") from None
-    for r in (r.strip() for r in spec.route.split(",")):
-        if r and r not in w.routes:
-            raise VmrtError(f"memory.teach.route: world {spec.world!r} has no route {r!r} "
-                            f"(routes: {', '.join(w.routes)})")
+        raise VmrtError(f"world: {e}") from None
+    routes = w.routes
+    names = [r.strip() for r in spec.route.split(",") if r.strip()]
+    for r in names:
+        if r not in routes:
+            raise VmrtError(f"route: world {spec.world!r} has no route {r!r} (routes: {', '.join(routes)})")
+    return w, routes[names[0]] if len(names) == 1 else RouteGraph({r: routes[r] for r in names}, name=spec.route)
+
+
+def check_teach(spec: TeachSpec) -> None:
+    """What ``vmrt check`` can tell of a teach spec before anything runs: the world builds,
+    its routes hold the named ones, the camera model is valid (VmrtError naming the key)."""
+    try:
+        teach_world(spec)
+    except VmrtError as e:
+        raise VmrtError(f"memory.teach.{e}") from None
     teach_camera(spec)
 
 
