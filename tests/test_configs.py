@@ -15,13 +15,15 @@ import numpy as np
 import pytest
 
 from vmrt.recording.reader import Recording
+from vmrt.testing import TEST_GRACE_S, session_trouble
 
 CONFIGS = Path(__file__).parent.parent / "configs"
 
 
 def vmrt_up(config: Path, *args: str, timeout: float) -> tuple[int, str]:
     """Run ``vmrt up CONFIG ARGS`` in its own process group; kill the group if it overruns."""
-    proc = subprocess.Popen([sys.executable, "-m", "vmrt", "up", str(config), "--no-table", *args],
+    proc = subprocess.Popen([sys.executable, "-m", "vmrt", "up", str(config), "--no-table",
+                             "--set", f"grace_s={TEST_GRACE_S}", *args],
                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True)
     try:
         out, _ = proc.communicate(timeout=timeout)
@@ -48,7 +50,7 @@ def torso_xy(rec: Recording) -> np.ndarray:
 
 def assert_clean_exit(code: int, out: str) -> None:
     assert code == 0, out[-3000:]
-    assert "failed" not in out and "Traceback" not in out and "SIGKILL" not in out, out[-3000:]
+    assert not session_trouble(out), "\n".join(session_trouble(out)) + "\n...\n" + out[-3000:]
 
 
 def test_scripted_walk_with_every_node_as_a_process(tmp_path):

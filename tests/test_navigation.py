@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from vmrt.recording.reader import Recording
+from vmrt.testing import TEST_GRACE_S, session_trouble
 
 ROOT = Path(__file__).parent.parent
 CONFIGS = ROOT / "configs"
@@ -81,8 +82,8 @@ class Session:
 
 
 def navigate(config: Path, tmp: Path, *overrides: str, timeout: float = 600) -> tuple[dict, str, Recording]:
-    s = Session(config, f"mission.params.report_dir={tmp}/report", f"recording.path={tmp}/run.mcap", *overrides,
-                cwd=tmp)
+    s = Session(config, f"mission.params.report_dir={tmp}/report", f"recording.path={tmp}/run.mcap",
+                f"grace_s={TEST_GRACE_S}", *overrides, cwd=tmp)
     code = s.finish(timeout)
     assert code == 0, s.out[-4000:]
     assert "Traceback" not in s.out, s.out[-4000:]
@@ -167,7 +168,7 @@ def test_main_job_teaches_once_then_walks_to_the_goal(tmp_path):
         assert (len(ts) - 1) / (ts[-1] - ts[0]) == pytest.approx(hz, rel=0.05), key
     for node in ("sim", "perception", "localization", "planning", "servoing", "locomotion", "mission", "recorder"):
         assert f"{node}: running (pid" in out1, node
-    assert "failed" not in out1 and "SIGKILL" not in out1
+    assert not session_trouble(out1), "\n".join(session_trouble(out1))
     (tmp_path / "second").mkdir()
     second, out2, _ = navigate(CONFIGS / "default.yaml", tmp_path / "second", f"memory.path={mem}",
                                "sim.params.start=[8.9, 4.1, 1.62]")

@@ -151,6 +151,8 @@ def test_sigterm_to_launcher_leaves_no_process(config, nodes):
         assert _group_gone(pid)
     if config == "stubborn.yaml":
         assert any("ignored SIGTERM" in ln for ln in lines), "\n".join(lines)
+        # before SIGKILL, its threads' stacks went to its log: where it hung, by function
+        assert any(re.search(r"line \d+ in stubborn", ln) for ln in lines), "\n".join(lines)
         assert took >= 0.9  # it waited the grace period (1 s) before SIGKILL
 
 

@@ -32,7 +32,7 @@ from vmrt.bus import ZenohSettings
 from vmrt.config import Config, NodeConfig, sim_time_enabled
 from vmrt.errors import DecodeError
 from vmrt.messages import MissionState, NodeStatus
-from vmrt.process import ENV, LaunchRecord
+from vmrt.process import DUMP_STACKS, ENV, LaunchRecord
 
 MISSION_STATE = "mission/state"  # shown under the status table when a node publishes it
 EARLY_TIMEOUT_S = 10.0  # how long to wait for an early node (recorder) to join the bus
@@ -61,10 +61,15 @@ class NodeProc:
     history: list[str] = field(default_factory=list)  # state transitions, for tests and logs
     last_seen: float = 0.0  # monotonic time of the node's last liveliness or status message
     killed_at_grace: bool = False  # SIGKILLed at shutdown after ignoring SIGTERM (reported, not a failure)
+    stop_s: float | None = None  # wall s from SIGTERM at shutdown to its exit (reported when slow)
 
     @property
     def pid(self) -> int | None:
         return self.proc.pid if self.proc is not None else None
+
+
+#: a node that needs longer than this to exit after SIGTERM is named at shutdown
+SLOW_STOP_S = 1.0
 
 
 class Launcher:
@@ -405,6 +410,8 @@ class Launcher:
                     # a node that fails its own shutdown (a recorder that cannot finalize) failed
                     ok = code in (0, -signal.SIGTERM, -signal.SIGINT) or n.killed_at_grace
                     n.exit_code = code
+                    if ok and n.stop_s is not None and n.stop_s > SLOW_STOP_S:
+                        self.say(f"{n.cfg.name} took {n.stop_s:.1f} s to stop after SIGTERM", style="yellow")
                     self._set_state(n, "stopped" if ok else "failed")
                     if not ok:
                         self.say(f"{n.cfg.name} failed at shutdown: exit code {code}", style="red")
@@ -427,12 +434,25 @@ class Launcher:
         for n in nodes:
             n.state = "stopping"
             _killpg(n.proc, signal.SIGTERM)
-        deadline = time.monotonic() + grace
-        while time.monotonic() < deadline and any(n.proc.poll() is None for n in nodes):
+        t0 = time.monotonic()
+        waiting = list(nodes)
+        while waiting and time.monotonic() < t0 + grace:
             time.sleep(0.02)
+            for n in [n for n in waiting if n.proc.poll() is not None]:
+                n.stop_s = time.monotonic() - t0
+                waiting.remove(n)
+        stuck = [n for n in nodes if n.proc.poll() is None]
+        for n in stuck:  # its threads' stacks into its log first: where it hangs
+            try:
+                os.kill(n.proc.pid, DUMP_STACKS)
+            except (ProcessLookupError, PermissionError):
+                pass
+        if stuck:
+            time.sleep(0.3)
         for n in nodes:
             if n.proc.poll() is None:
-                self.say(f"{n.cfg.name} ({n.pid}) ignored SIGTERM for {grace:g} s: SIGKILL", style="yellow")
+                self.say(f"{n.cfg.name} ({n.pid}) ignored SIGTERM for {grace:g} s: SIGKILL "
+                         "(its threads' stacks above)", style="yellow")
                 n.killed_at_grace = True
             _killpg(n.proc, signal.SIGKILL)  # also reaches anything the node started itself
 

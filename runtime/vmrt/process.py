@@ -8,6 +8,7 @@ token, runs the plugin, and on SIGTERM/SIGINT asks the plugin's event loop to en
 from __future__ import annotations
 
 import ctypes
+import faulthandler
 import json
 import logging
 import os
@@ -20,6 +21,9 @@ from vmrt.bus import ZenohSettings, open_session
 from vmrt.errors import VmrtError
 
 ENV = "VMRT_NODE"
+#: the launcher sends it to a node that ignored SIGTERM for the grace period, just before
+#: SIGKILL: the node's threads' Python stacks go to its log (why did it not stop?)
+DUMP_STACKS = signal.SIGUSR1
 
 
 @dataclass
@@ -85,6 +89,7 @@ def main() -> int:
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+    faulthandler.register(DUMP_STACKS, all_threads=True)  # C-level: works while a thread blocks
     code = 0
     try:
         spec.run(node, params)

@@ -11,7 +11,8 @@ Time is simulated: :meth:`MockNode.advance` moves the session clock and fires ti
 Raw samples (the recorder's, the live view's inputs) are fed with :meth:`MockNode.feed_raw`;
 raw publications land in :attr:`MockNode.raw_sent`.
 :class:`FakeSample` stands in for a Zenoh sample where a receiving path is tested alone.
-:func:`wait_until` and :func:`process_gone` are what a test of real processes polls with.
+:func:`wait_until` and :func:`process_gone` are what a test of real processes polls with;
+:func:`session_trouble` picks the lines of a session's output that say it went wrong.
 """
 
 from __future__ import annotations
@@ -210,3 +211,19 @@ def process_gone(pid: int) -> bool:
         return Path(f"/proc/{pid}/stat").read_text().split(")")[1].split()[0] == "Z"
     except OSError:
         return True
+
+
+#: what a session that ended well never prints: a node failed, crashed, stalled or was
+#: restarted, a traceback, a node SIGKILLed for ignoring SIGTERM (the launcher's lines and
+#: the nodes' own)
+_TROUBLE = ("failed", "crashed", "Traceback", "ignored SIGTERM", ": restarting in", ": stalled")
+
+#: a shutdown grace for tests of real sessions: long enough that a node slowed by a loaded
+#: machine is not taken for one that hangs (the launcher names slow stops either way)
+TEST_GRACE_S = 15.0
+
+
+def session_trouble(out: str) -> list[str]:
+    """The lines of a ``vmrt up`` output that say something went wrong (see ``_TROUBLE``):
+    a test asserts the list is empty and shows it when it is not."""
+    return [ln for ln in out.splitlines() if any(t in ln for t in _TROUBLE)]
