@@ -20,10 +20,15 @@ and the paper's procedure, as in experiment 1.
   (experiment 1's criterion) with the start within 1.7 m of that branch (1 m + the radius),
   and a path to the target.
 - **Planning**: every ordered pair of key images planned with eq. (1) (alpha = beta = 1) and
-  with beta = 0 (``matches``); the pairs where the two choose different paths are counted
-  and the one with the largest rotation difference drawn; when none differs, the
-  trunk-to-middle pair is drawn with the best path through the weave beside it, with both
-  costs of both paths (why they agree).
+  with beta = 0 (``matches``), on the branching memory and on a memory of its own
+  (``planning_room.yaml``, taught the same way): a straight corridor between two blocks and a
+  detour around one of them, with the same start and end. In a taught memory a turn costs key
+  images as well as rotation (the key-image rule keeps every pair at about the same matched
+  fraction, so beta = 0 about counts key images): on the branching memory the two costs choose
+  the same path for every pair. The corridor's close side walls make it dense in key images,
+  the detour's open view sparse: beta = 0 takes the detour (fewer key images), eq. (1) the
+  corridor (a fifth of the rotation). The pairs where the two differ are counted and the one
+  with the largest rotation difference drawn.
 """
 
 from __future__ import annotations
@@ -50,6 +55,8 @@ from .localization import REACH_M, PathGeometry, camera_offset, classify
 
 WORLD_FILE = Path(__file__).with_name("graph_room.yaml")
 BRANCHES = "trunk,north,middle,south,weave"
+PLANNING_WORLD_FILE = Path(__file__).with_name("planning_room.yaml")  # the planning case (eq. (1) vs beta = 0)
+PLANNING_BRANCHES = "corridor,detour"
 N_RANDOM = 200
 RANDOM_RADIUS_M = 0.7
 HEADING_DEG = 30.0
@@ -75,6 +82,8 @@ def run(ctx: Context) -> Result:
 
     folder = memory_folder(ctx)
     mem = load_memory(folder, load_images=False)
+    p_folder = planning_memory_folder(ctx)  # taught before the simulation below opens (one renderer at a time)
+    p_mem = load_memory(p_folder, load_images=False)
     world = build_world(str(WORLD_FILE))
     locs = {"ours": Localizer(mem, LocalizerParams(), index=load_retrieval_index(folder, mem)),
             "paper": Localizer(mem, paper_localizer_params())}
@@ -89,8 +98,13 @@ def run(ctx: Context) -> Result:
             bar.advance(task, 3)
             bar.update(task, description=f"graph: {n_random} random starts")
             randoms = random_starts(ctx, mem, locs, sim, cam, world, geos, n_random, lambda: bar.advance(task))
-    planning = compare_planners(mem)
-    return _result(ctx, mem, geos, cases, randoms, planning, head)
+    ctx.say("graph: planning every pair with eq. (1) and with beta = 0")
+    branching = compare_planners(mem)
+    planning = compare_planners(p_mem) | {
+        "memory": p_mem.summary() | {"path": str(p_folder), "world": PLANNING_WORLD_FILE.name},
+        "blocks": [[b.x0, b.y0, b.x1, b.y1] for b in build_world(str(PLANNING_WORLD_FILE)).spec.blocks],
+        "branching_memory": {k: branching[k] for k in ("pairs", "differ", "differing_pairs")}}
+    return _result(ctx, mem, p_mem, geos, cases, randoms, planning, head)
 
 
 # ------------------------------------------------------------------------------ the three cases
@@ -195,13 +209,38 @@ def random_starts(ctx: Context, mem, locs, sim, cam, world, geos, n: int, tick) 
 
 # ------------------------------------------------------------------------------ planning
 
+def planning_memory_folder(ctx: Context) -> Path:
+    """The planning case's memory (``planning_room.yaml``: a corridor and a detour), taught once
+    and cached like the branching memory."""
+    return taught_memory(str(PLANNING_WORLD_FILE), PLANNING_BRANCHES, console=ctx.console,
+                         name=f"planning_room-{file_digest(PLANNING_WORLD_FILE)}")
+
+
+def path_rotation_deg(mem, path) -> float:
+    """Total rotation of a visual path: the sum of |theta_u_y| over its edges (degrees)."""
+    return float(sum(abs(math.degrees(mem.edge(u, v).theta_u_y)) for u, v in zip(path, path[1:])))
+
+
+def path_branches(mem, path) -> list[str]:
+    """The branches a visual path runs along, in order: those of its chain edges (a junction
+    edge only changes branch), each once per visit."""
+    out: list[str] = []
+    for u, v in zip(path, path[1:]):
+        b = mem.key(u).branch
+        if mem.key(v).branch == b and (not out or out[-1] != b):
+            out.append(b)
+    return out
+
+
 def compare_planners(mem) -> dict:
-    """eq. (1) against beta = 0 over every ordered pair of key images with a path."""
+    """eq. (1) (alpha = beta = 1) against beta = 0 (``matches``) over every ordered pair of key
+    images with a path: how many pairs the two choose different paths for, and the one with the
+    largest rotation difference (its two paths, their eq. (1) and beta = 0 costs, key images,
+    rotation and branches)."""
     from vmrt.memory.costs import CostParams, edge_costs
     from vmrt.memory.planning import make_planner
 
     eq1, blind = make_planner("dijkstra", mem), make_planner("matches", mem)
-    rot = {k: v - w for (k, v), w in zip(edge_costs(mem).items(), edge_costs(mem, CostParams(beta=0)).values())}
     pairs, differ = 0, []
     for a in mem.ids:
         for b in mem.ids:
@@ -213,37 +252,26 @@ def compare_planners(mem) -> dict:
             pairs += 1
             q = blind.plan(a, b)
             if q.path != p.path:
-                differ.append((a, b, p, q))
-
-    def rotation(path) -> float:
-        return float(sum(rot[(u, v)] for u, v in zip(path, path[1:])))
-
-    out = {"pairs": pairs, "differ": len(differ)}
-    if differ:
-        a, b, p, q = max(differ, key=lambda t: rotation(t[3].path) - rotation(t[2].path))
-        out.update({"case": "differ", "start": a, "goal": b, "eq1": list(p.path), "blind": list(q.path)})
-    else:  # draw the trunk-to-middle pair and the best path through the weave
-        places = mem.places()
-        a, b = places["trunk:start"], places["middle:end"]
-        via = mem.branches()["weave"][len(mem.branches()["weave"]) // 2]
-        p = eq1.plan(a, b)
-        alt = list(eq1.plan(a, via).path) + list(eq1.plan(via, b).path)[1:]
-        out.update({"case": "agree", "start": a, "goal": b, "eq1": list(p.path), "blind": list(blind.plan(a, b).path),
-                    "alternative": alt})
+                differ.append((a, b, p.path, q.path))
+    out: dict = {"pairs": pairs, "differ": len(differ), "differing_pairs": [[a, b] for a, b, _, _ in differ]}
+    if not differ:
+        return out | {"case": "agree"}
+    a, b, p1, p0 = max(differ, key=lambda t: (path_rotation_deg(mem, t[3]) - path_rotation_deg(mem, t[2]), -t[0]))
     cost1, cost0 = edge_costs(mem), edge_costs(mem, CostParams(beta=0))
-    for k in ("eq1", "blind", "alternative"):
-        if k in out:
-            path = out[k]
-            out[f"{k}_cost_eq1"] = float(sum(cost1[(u, v)] for u, v in zip(path, path[1:])))
-            out[f"{k}_cost_beta0"] = float(sum(cost0[(u, v)] for u, v in zip(path, path[1:])))
-            out[f"{k}_rotation_deg"] = float(sum(abs(math.degrees(mem.edge(u, v).theta_u_y))
-                                                 for u, v in zip(path, path[1:])))
+    out.update({"case": "differ", "start": a, "goal": b})
+    for k, path in (("eq1", p1), ("blind", p0)):
+        out[k] = list(path)
+        out[f"{k}_key_images"] = len(path)
+        out[f"{k}_branches"] = path_branches(mem, path)
+        out[f"{k}_cost_eq1"] = float(sum(cost1[(u, v)] for u, v in zip(path, path[1:])))  # eq. (1)
+        out[f"{k}_cost_beta0"] = float(sum(cost0[(u, v)] for u, v in zip(path, path[1:])))
+        out[f"{k}_rotation_deg"] = path_rotation_deg(mem, path)
     return out
 
 
 # ------------------------------------------------------------------------------ report
 
-def _result(ctx: Context, mem, geos, cases, randoms, planning, head) -> Result:
+def _result(ctx: Context, mem, p_mem, geos, cases, randoms, planning, head) -> Result:
     s = mem.summary()
     head["key_images"], head["edges"] = s["key_images"], s["edges"]
     head["junction_edges"], head["branches"] = s["junction_edges"], s["branches"]
@@ -284,26 +312,38 @@ def _result(ctx: Context, mem, geos, cases, randoms, planning, head) -> Result:
                          f"{', '.join(f'{n} {w}' for w, n in why.most_common()) or 'none'}), median "
                          f"{head[f'random_median_ms_{name}']:.0f} ms; rules {head[f'random_rules_{name}']}", "-"])
     head["planning"] = planning
-    if planning["case"] == "differ":
-        plan_text = (f"eq. (1) and beta = 0 differ on {planning['differ']} of {planning['pairs']} pairs; drawn: "
-                     f"{planning['start']} -> {planning['goal']}")
-    else:
-        plan_text = (f"eq. (1) and beta = 0 choose the same path on all {planning['pairs']} pairs; drawn: "
-                     f"{planning['start']} -> {planning['goal']}, eq. (1) {planning['eq1_cost_eq1']:.2f} "
-                     f"(beta = 0: {planning['eq1_cost_beta0']:.2f}, {len(planning['eq1'])} key images, "
-                     f"{planning['eq1_rotation_deg']:.0f} deg) against the weave "
-                     f"{planning['alternative_cost_eq1']:.2f} "
-                     f"({planning['alternative_cost_beta0']:.2f}, {len(planning['alternative'])} key images, "
-                     f"{planning['alternative_rotation_deg']:.0f} deg)")
+    plan_text = planning_text(planning)
     rows.append(["planning, eq. (1) vs beta = 0", plan_text, "rotation term favours less rotation"])
     table = md_table(["", "ours", "paper"], rows, "lll")
-    figs = [_figure_cases(ctx, mem, cases), _figure_planning(ctx, mem, planning)]
+    figs = [_figure_cases(ctx, mem, cases), _figure_planning(ctx, p_mem, planning)]
     checks = {}
     if ctx.quick:
         checks["case (b): the branch rule picks the shorter-path branch"] = rule_ok.get("b", False)
         checks["case (c): the branch rule picks the shorter-path branch"] = rule_ok.get("c", False)
         checks["cases (b) and (c) pick different key images"] = picks_differ
+        checks["planning: eq. (1) and beta = 0 differ on a pair, eq. (1)'s path rotates less"] = (
+            planning["case"] == "differ" and planning["eq1_rotation_deg"] < planning["blind_rotation_deg"])
     return Result("graph", head, table + "\n", figs, checks)
+
+
+def planning_text(planning: dict) -> str:
+    """The planning row of the table: how many pairs differ, the drawn pair's two paths."""
+    br = planning["branching_memory"]
+    m = planning["memory"]
+    memory = (f"{planning['memory']['world']} ({m['key_images']} key images: "
+              f"{', '.join(f'{b} {n}' for b, n in m['branches'].items())})")
+    agree = f"; the branching memory: {br['differ']} of {br['pairs']} pairs differ"
+    if planning["case"] != "differ":
+        return f"{memory}: the same path on all {planning['pairs']} pairs{agree}"
+
+    def one(k: str) -> str:
+        return (f"{' + '.join(planning[f'{k}_branches'])}, {planning[f'{k}_key_images']} key images, "
+                f"eq. (1) {planning[f'{k}_cost_eq1']:.2f}, beta = 0 {planning[f'{k}_cost_beta0']:.2f}, "
+                f"rotation {planning[f'{k}_rotation_deg']:.0f} deg")
+
+    return (f"{memory}: differ on {planning['differ']} of {planning['pairs']} pairs; drawn "
+            f"{planning['start']} -> {planning['goal']}: eq. (1) picks {one('eq1')}; beta = 0 picks {one('blind')}"
+            f"{agree}")
 
 
 def _draw_memory(ax, mem, *, label_ids: bool = False) -> None:
@@ -387,25 +427,24 @@ def _figure_cases(ctx: Context, mem, cases) -> Path:
 
 
 def _figure_planning(ctx: Context, mem, planning) -> Path:
+    from matplotlib.patches import Rectangle
+
     fig, ax = figure(figsize=(8, 5.5))
+    for x0, y0, x1, y1 in planning["blocks"]:
+        ax.add_patch(Rectangle((x0, y0), x1 - x0, y1 - y0, color="0.85", zorder=0))
     _draw_memory(ax, mem)
-    p1, p0 = planning["eq1"], planning["blind"]
-    _path(ax, mem, p1, "c", f"eq. (1): {len(p1)} key images, cost {planning['eq1_cost_eq1']:.2f}, "
-                            f"rotation {planning['eq1_rotation_deg']:.0f} deg", lw=5)
     if planning["case"] == "differ":
-        _path(ax, mem, p0, "r", f"beta = 0: {len(p0)} key images, eq. (1) cost {planning['blind_cost_eq1']:.2f}, "
-                                f"rotation {planning['blind_rotation_deg']:.0f} deg", lw=2)
-        title = f"planning: eq. (1) and beta = 0 differ ({planning['differ']} of {planning['pairs']} pairs)"
+        for k, colour, name, lw in (("eq1", "c", "eq. (1)", 6), ("blind", "r", "beta = 0", 2.5)):
+            _path(ax, mem, planning[k], colour, f"{name}: {planning[f'{k}_key_images']} key images, eq. (1) "
+                  f"{planning[f'{k}_cost_eq1']:.2f}, beta = 0 {planning[f'{k}_cost_beta0']:.2f}, rotation "
+                  f"{planning[f'{k}_rotation_deg']:.0f} deg", lw=lw)
+        _mark(ax, mem, planning["start"], "r", label="start")
+        _mark(ax, mem, planning["goal"], "c", label="goal")
+        title = (f"planning: eq. (1) and beta = 0 choose different paths on {planning['differ']} of "
+                 f"{planning['pairs']} pairs\n(the branching memory: {planning['branching_memory']['differ']} of "
+                 f"{planning['branching_memory']['pairs']})")
     else:
-        alt = planning["alternative"]
-        _path(ax, mem, alt, "r", f"through the weave: {len(alt)} key images, eq. (1) "
-                                 f"{planning['alternative_cost_eq1']:.2f}, beta = 0 "
-                                 f"{planning['alternative_cost_beta0']:.2f}, rotation "
-                                 f"{planning['alternative_rotation_deg']:.0f} deg", lw=2)
-        title = (f"planning: eq. (1) and beta = 0 agree on all {planning['pairs']} pairs\n(the path with more "
-                 "rotation also has more key images)")
-    _mark(ax, mem, planning["start"], "r", label="start")
-    _mark(ax, mem, planning["goal"], "c", label="goal")
+        title = f"planning: eq. (1) and beta = 0 agree on all {planning['pairs']} pairs"
     ax.set_title(title, fontsize=9)
     ax.legend(fontsize=6, loc="lower left")
     fig.tight_layout()
