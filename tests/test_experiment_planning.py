@@ -26,10 +26,10 @@ K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
 def _memory(branch_of: dict[int, str], edges: list[tuple[int, int, int, float]]) -> VisualMemory:
     rng = np.random.default_rng(0)
     mem = VisualMemory("gftt_orb")
-    for i, b in branch_of.items():
+    for i, name in branch_of.items():
         f = Features(rng.uniform(0, 600, (5, 2)).astype(np.float32), rng.integers(0, 256, (5, 32), dtype=np.uint8),
                      "gftt_orb", (640, 480))
-        mem.add_key_image(KeyImage(i, b, i, f, K))
+        mem.add_key_image(KeyImage(i, name, i, f, K))
     for a, b, n, th in edges:
         mem.add_edge(a, b, EdgeMeasurement(n, th, "chain" if branch_of[a] == branch_of[b] else "junction"))
     return mem
