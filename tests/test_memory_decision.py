@@ -208,3 +208,67 @@ def test_the_chain_walk_skips_neighbours_that_fail_the_acceptance_test():
     d = select_key_image(top, mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5,
                          walk_steps=3, toward=toward, pair_of=pair_of, backward_factor=0.5)
     assert d.key_id == 3 and d.walked == ()  # 2 is not accepted: the walk does not pass it
+
+
+# -- beyond the paper: the step ahead of the closest key image ---------------------------------
+def test_a_key_image_behind_gives_way_to_its_forward_chain_successor():
+    # the walk ends on 1, much closer and behind the camera; its successor 2 is ahead and kept
+    dists = {0: 0.5, 1: 0.1, 2: 0.6, 3: 0.9, 4: 1.2}
+    dirs = {0: -1, 1: -1, 2: +1, 3: +1, 4: +1}
+    pairs, pair_of, toward, closest, _ = _walk_world(dists, dirs)
+    top = [p for p in pairs if p.key_id in (3, 4)]
+    kw = dict(mu=8, same_branch=same, closest=closest, path_cost=None, min_confidence=0.5, walk_steps=3,
+              toward=toward, pair_of=pair_of, backward_factor=0.5)
+    d = select_key_image(top, **kw, ahead_of_closest=True)
+    assert d.key_id == 2 and d.rule == "ahead_of_closest" and d.direction_set == "forward"
+    assert d.walked == (2, 1, 2)
+    assert select_key_image(top, **kw).key_id == 1  # off (the paper's side): the closest, behind
+
+
+def test_the_backward_set_steps_ahead_to_a_weak_forward_successor():
+    # only backward key images pass the forward ratio; 2, just ahead of the robot, is weak but kept
+    pairs = {0: _p(0, 60, -1), 1: _p(1, 200, -1), 2: _p(2, 40, +1), 3: _p(3, 30, +1)}
+
+    def toward(k, direction):
+        nb = k - 1 if direction > 0 else k + 1
+        return [nb] if nb in pairs else []
+
+    kw = dict(mu=8, same_branch=same, closest=lambda a, b: (0.2, 0.6), path_cost=None, min_confidence=0.5,
+              forward_ratio=0.5, toward=toward, pair_of=pairs.__getitem__)
+    d = select_key_image(list(pairs.values()), **kw)
+    assert d.key_id == 1 and d.direction_set == "backward"
+    d = select_key_image(list(pairs.values()), **kw, ahead_of_closest=True)
+    assert d.key_id == 2 and d.rule == "ahead_of_closest" and d.walked == (2,) and d.candidates == (1, 0)
+
+
+def test_no_step_ahead_to_a_successor_that_is_behind_or_not_kept():
+    def toward(k, direction):
+        return [k + 1] if direction < 0 and k + 1 in pairs else []
+
+    for succ in (_p(2, 90, -1), _p(2, 90, +1, conf=0.1), PairResult(2, 5)):  # behind; unconfident; under mu
+        pairs = {1: _p(1, 100, -1), 2: succ}
+        d = select_key_image([pairs[1]], mu=8, same_branch=same, closest=no_plane, path_cost=None,
+                             min_confidence=0.5, toward=toward, pair_of=pairs.__getitem__, ahead_of_closest=True)
+        assert d.key_id == 1 and d.rule == "single_candidate" and d.walked == ()
+    # a key image ahead (or coincident, counted forward) stays: no successor is asked for
+    asked = []
+    pairs = {1: _p(1, 100, +1), 2: _p(2, 90, +1)}
+    d = select_key_image([pairs[1]], mu=8, same_branch=same, closest=no_plane, path_cost=None,
+                         toward=lambda k, s: asked.append((k, s)) or [k + 1], pair_of=pairs.__getitem__,
+                         ahead_of_closest=True)
+    assert d.key_id == 1 and asked == []
+
+
+def test_the_step_ahead_takes_the_best_matched_of_several_successors():
+    pairs = {1: _p(1, 100, -1), 2: _p(2, 40, +1), 3: _p(3, 70, +1), 4: _p(4, 95, -1)}  # 1 -> 2, 3, 4 (a fork)
+    d = select_key_image([pairs[1]], mu=8, same_branch=same, closest=no_plane, path_cost=None, min_confidence=0.5,
+                         toward=lambda k, s: [2, 3, 4] if (k, s) == (1, -1) else [], pair_of=pairs.__getitem__,
+                         ahead_of_closest=True)
+    assert d.key_id == 3 and d.rule == "ahead_of_closest"
+
+
+def test_the_paper_procedure_does_not_step_ahead():
+    from vmrt.memory.localization import RULES, LocalizerParams
+
+    assert "ahead_of_closest" in RULES
+    assert LocalizerParams().ahead_of_closest and not LocalizerParams.paper().ahead_of_closest

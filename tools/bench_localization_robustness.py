@@ -480,9 +480,13 @@ def sweep_procedures(spec: str) -> dict:
         kw = {}
         for item in setting.split(","):
             k, v = item.split("=")
-            kw[k.strip()] = int(v) if k.strip() in ("walk_steps", "views", "shortlist", "expand") else float(v)
+            k = k.strip()
+            if k in ("ahead_of_closest", "lazy", "acceptance"):
+                kw[k] = v.strip().lower() in ("1", "true", "on")
+            else:
+                kw[k] = int(v) if k in ("walk_steps", "views", "shortlist", "expand") else float(v)
         out[setting.replace(",", " ").replace("min_confidence", "c").replace("forward_ratio", "fr")
-            .replace("walk_steps", "w")] = LocalizerParams(**kw)
+            .replace("walk_steps", "w").replace("ahead_of_closest", "ahead")] = LocalizerParams(**kw)
     return out
 
 

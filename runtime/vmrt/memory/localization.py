@@ -28,7 +28,10 @@ Beyond the paper (all of it off with ``LocalizerParams(acceptance=False)``, whic
   backward one);
 - the chain walk: from the decided key image, at most ``walk_steps`` steps along its branch
   towards the robot while the constant virtual plane puts the neighbour closer (a backward
-  neighbour only when it is closer by ``backward_factor``).
+  neighbour only when it is closer by ``backward_factor``);
+- ahead of the closest (``ahead_of_closest``): when the key image decided (after the walk) is
+  behind the camera and a chain successor of it is kept and ahead, that successor is the
+  answer (a robot servos towards a key image ahead, never back to one behind it).
 
 docs/memory.md says why each is there and what it is measured to do.
 """
@@ -56,6 +59,7 @@ RULES = (
     "different_branch_shortest_path",  # lines 25-28: shorter eq. (1) path to the target
     "different_branch_most_matches",   # lines 25-28 without a target / both unreachable
     "chain_closer",              # beyond the paper: a chain neighbour of the decided key image is closer
+    "ahead_of_closest",          # beyond the paper: the kept forward chain successor of a key image behind
     "not_localized",             # no key image with more than mu matches (and, with acceptance, confident)
 )
 
@@ -184,7 +188,7 @@ class Decision:
     candidates: tuple[int, ...]
     constant_plane_distances: dict[int, float] | None = None
     path_costs: dict[int, float] | None = None
-    walked: tuple[int, ...] = ()  # the chain walk: the key images it moved through, in order
+    walked: tuple[int, ...] = ()  # the chain walk (and the step ahead): the key images it moved through, in order
 
     @property
     def localized(self) -> bool:
@@ -223,6 +227,7 @@ def select_key_image(
     toward: Callable[[int, int], list[int]] | None = None,
     pair_of: Callable[[int], PairResult] | None = None,
     backward_factor: float = 0.0,
+    ahead_of_closest: bool = False,
 ) -> Decision:
     """Algorithm 2, lines 3 and 11-29, over precomputed D.
 
@@ -245,6 +250,9 @@ def select_key_image(
             while the neighbour is kept, the constant plane puts it closer, and at most
             ``walk_steps`` times; a neighbour in the other direction only if it is closer by
             the factor ``backward_factor`` (0: never), and the walk stops there.
+        ahead_of_closest: after the decision and the walk, a key image behind the camera
+            (direction -1) is replaced by its chain successor (``toward(k, -1)``) that is kept
+            and forward, the one with the most matches if several (False: keep it).
     """
     kept = [p for p in pairs if is_kept(p, mu, min_confidence)]
     if not kept:
@@ -261,6 +269,8 @@ def select_key_image(
         dec = _most_similar(ranked[0].key_id, ranked[1].key_id, which, same_branch, closest, path_cost)
     if walk_steps > 0 and toward is not None and pair_of is not None:
         dec = _walk(dec, walk_steps, toward, pair_of, closest, backward_factor, mu, min_confidence)
+    if ahead_of_closest and toward is not None and pair_of is not None:
+        dec = _ahead(dec, toward, pair_of, mu, min_confidence)
     return dec
 
 
@@ -320,6 +330,21 @@ def _walk(dec: Decision, steps: int, toward: Callable[[int, int], list[int]],
         return dec
     return replace(dec, key_id=pick, rule="chain_closer", direction_set=which,  # type: ignore[arg-type]
                    constant_plane_distances=dists, walked=tuple(walked))
+
+
+def _ahead(dec: Decision, toward: Callable[[int, int], list[int]], pair_of: Callable[[int], PairResult],
+           mu: int, min_confidence: float | None) -> Decision:
+    """The step ahead of :func:`select_key_image` (beyond the paper): from a decided key image
+    behind the camera to its kept, forward chain successor."""
+    pick = dec.key_id
+    assert pick is not None
+    if pair_of(pick).direction >= 0:  # ahead, or coincident (classify_direction)
+        return dec
+    ahead = [p for p in (pair_of(nb) for nb in toward(pick, -1)) if p.direction > 0 and is_kept(p, mu, min_confidence)]
+    if not ahead:
+        return dec
+    nb = min(ahead, key=lambda p: (-p.n_matches, p.key_id)).key_id
+    return replace(dec, key_id=nb, rule="ahead_of_closest", direction_set="forward", walked=dec.walked + (nb,))
 
 
 def verified_matches(fa: Any, fb: Any, ratio: float = 0.8) -> tuple[int, Any]:
@@ -484,12 +509,15 @@ class LocalizerParams:
         lazy: compute homographies only as far as the decision needs (same result, see
             ``Localizer._compare_all``); False computes all, as the paper does.
         acceptance: our additions to the decision (the module docstring): the acceptance
-            test, the forward set's ratio, the chain walk and ``coincident_distance``; False:
+            test, the forward set's ratio, the chain walk, the step ahead and
+            ``coincident_distance``; False:
             lines 3, 6 and 11-29 exactly as the paper writes them.
         min_confidence: the acceptance test's threshold on a pair's confidence.
         forward_ratio: share of the best kept key image's matches a forward key image needs to
             join the forward set.
         walk_steps: the chain walk's most steps towards the robot (0: no walk).
+        ahead_of_closest: a decided key image behind the camera gives way to its chain
+            successor when that one is kept and ahead (the paper: off).
         backward_factor: the walk takes a neighbour on the other side (backward from a forward
             key image) only if the constant plane puts it at most this share as far.
         views: retrieval mode: bag-of-words views per key image and query compared (1: the
@@ -512,13 +540,15 @@ class LocalizerParams:
     forward_ratio: float = 0.5
     walk_steps: int = 3
     backward_factor: float = 0.5
+    ahead_of_closest: bool = True
     views: int = 3
     model: AcceptanceModel = field(default_factory=lambda: ACCEPTANCE)
 
     @classmethod
     def paper(cls, **overrides: Any) -> LocalizerParams:
         """Algorithm 2 as published: every key image, every homography, none of our additions."""
-        return cls(**{"mode": "exhaustive", "lazy": False, "acceptance": False, **overrides})
+        return cls(**{"mode": "exhaustive", "lazy": False, "acceptance": False, "ahead_of_closest": False,
+                      **overrides})
 
 
 @dataclass
@@ -537,7 +567,7 @@ class LocalizationResult:
         timings_ms: "extract", "retrieve", "verify", "decide", "total" (milliseconds).
         confidence: the acceptance model's confidence in the chosen key image; when not
             localized, the best confidence of any pair that passed mu (0 if none did).
-        walked: the key images the chain walk moved through (empty: it did not move).
+        walked: the key images the chain walk and the step ahead moved through (empty: neither moved).
         rescaled_from: the query's (width, height) when it was rescaled to the memory's camera.
     """
 
@@ -615,6 +645,7 @@ class Localizer:
         self._forward_ratio = p.forward_ratio if p.acceptance else 0.0
         self._walk_steps = p.walk_steps if p.acceptance else 0
         self._coincident = p.coincident_distance if p.acceptance else 0.0
+        self._ahead = p.ahead_of_closest and p.acceptance
 
     # -- lazily built parts ------------------------------------------------------------
     @property
@@ -822,7 +853,7 @@ class Localizer:
             path_cost=None if target is None else (lambda k: self.path_cost(k, target)),
             min_confidence=self._min_confidence, forward_ratio=self._forward_ratio,
             walk_steps=self._walk_steps, toward=self.chain_toward, pair_of=pair_of,
-            backward_factor=self.params.backward_factor,
+            backward_factor=self.params.backward_factor, ahead_of_closest=self._ahead,
         )
         t4 = time.perf_counter()
         if dec.key_id is not None:
