@@ -27,7 +27,7 @@ and the paper's procedure, as in experiment 1.
   fraction, so beta = 0 about counts key images): on the branching memory the two costs choose
   the same path for every pair. The corridor's close side walls make it dense in key images,
   the detour's open view sparse: beta = 0 takes the detour (fewer key images), eq. (1) the
-  corridor (a fifth of the rotation). The pairs where the two differ are counted and the one
+  corridor (a tenth of the rotation). The pairs where the two differ are counted and the one
   with the largest rotation difference drawn.
 """
 
