@@ -212,6 +212,24 @@ def test_last_key_image_arrives_on_the_pose_test_not_on_eq8(mount):
     assert after.state.status == "arrived" and not after.com_velocity.any() and not after.nu_c.any()
 
 
+def test_standing_at_an_intermediate_key_image_switches_even_when_eq8_does_not_fire(mount):
+    """The pose has converged (2 mm, 0.06 deg) but epsilon stays over T_eps (few, badly spread
+    features in a plain world): the pose test moves on to the next key image, eq. (8) alone
+    (the paper's mode) waits for ever."""
+    close = pose(0.002, 0.0, 0.001)
+    eps_close = float(np.mean(np.linalg.norm(close.matches.pts_a - close.matches.pts_b, axis=1)))
+    t_eps = 0.5 * eps_close  # epsilon never under it
+    plan = {0: [FAR] + [close] * 20, 1: [FAR]}
+    f = follower(mount, plan, t_eps=t_eps, arrive_iterations=3)
+    states = [f.step(CURRENT, HEAD).state for _ in range(4)]
+    assert [s.event for s in states] == ["", "", "", "pose_switch"]
+    assert all(s.below_threshold_count == 0 for s in states)  # eq. (8) never counted
+    assert f.step(CURRENT, HEAD).state.key_image == 1
+    g = follower(mount, plan, t_eps=t_eps, arrive_iterations=3, pose_switch=False)
+    assert all(g.step(CURRENT, HEAD).state.key_image == 0 for _ in range(15))
+    assert not FollowerParams.paper().pose_switch
+
+
 def test_paper_mode_stops_on_eq8_at_the_last_key_image(mount):
     params = FollowerParams.paper(t_eps=T_EPS, switch_iterations=2)
     assert (params.arrival, params.h0_match) == ("eq8", False) and FollowerParams.paper().switch_iterations == 100

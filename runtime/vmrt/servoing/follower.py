@@ -72,6 +72,7 @@ class FollowerParams:
     hold_iterations: int = HOLD_ITERATIONS  # bad frames held before `lost`
     hold_decay: float = HOLD_DECAY  # factor per held frame on the last output, in [0, 1)
     arrival: str = "pose"  # last key image: "pose" test, or "eq8" (the paper)
+    pose_switch: bool = True  # an intermediate key image is also reached when the pose test holds there
     arrive_distance: float = ARRIVE_DISTANCE  # m
     arrive_angle: float = ARRIVE_ANGLE  # rad
     arrive_iterations: int = ARRIVE_ITERATIONS
@@ -103,7 +104,7 @@ class FollowerParams:
     @classmethod
     def paper(cls, **overrides) -> FollowerParams:
         """The paper's Algorithm 3: K = 100, fixed h0, eq. (8) also at the last key image (Sec. VI-B)."""
-        return replace(cls(switch_iterations=100, arrival="eq8", h0_match=False), **overrides)
+        return replace(cls(switch_iterations=100, arrival="eq8", h0_match=False, pose_switch=False), **overrides)
 
 
 @dataclass(frozen=True)
@@ -116,7 +117,8 @@ class FollowerState:
     (or inside the arrival test at the last key image). iteration: servo iterations in this
     subtask before this one (t - t0 of h). t_norm: ||t|| in metres (scaled). theta_deg: rotation
     angle of R_a_b. scale: metres per unit of d_a. bad_frames: consecutive bad frames.
-    event: "" | "switch" (next step uses path_index + 1) | "look_ahead" (this step switched to
+    event: "" | "switch" (eq. 8 fired: next step uses path_index + 1) | "pose_switch" (the same,
+    because the pose test held at an intermediate key image) | "look_ahead" (this step switched to
     path_index because the previous key image was not seen) | "arrived" | "lost" | "resumed".
     """
 
@@ -283,6 +285,10 @@ class PathFollower:
         else:
             done = self._switch.update(epsilon)  # eq. (8), K consecutive iterations
             count = self._switch.count
+            if self.params.pose_switch and not last:  # beyond the paper: standing at the key image
+                at_pose = self._arrival.update(*self._planar_error(inp.t, pose.theta_u, head_angles))
+                if at_pose and not done:
+                    done, event = True, "pose_switch"
         state = replace(state, below_threshold_count=count)
         if done and last:
             self._status = "arrived"
@@ -290,7 +296,7 @@ class PathFollower:
             return self._zero(self._state)
         if done:
             self._reset_subtask(self._index + 1)
-            state = replace(state, event="switch")
+            state = replace(state, event="pose_switch" if event == "pose_switch" else "switch")
         self._state = state
         return FollowerOutput(nu_c, com, state)
 
