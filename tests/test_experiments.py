@@ -101,9 +101,6 @@ def test_localization_ours_no_failure_within_half_a_metre(localization):
     assert localization.checks["ours: no failure within 0.5 m"], localization.table
 
 
-@pytest.mark.xfail(strict=True, reason="our chain walk to a closer key image often picks the key image just "
-                   "behind the robot: 79 % forward (19 of 24), 21 % backward on this sample (walk_steps=0 with "
-                   "coincident_distance=0: >= 80 %; the paper's procedure: 96 %); open in issue 15")
 def test_localization_ours_forward_within_half_a_metre(localization):
     assert localization.checks["ours: at least 80 % forward within 0.5 m"], localization.table
 

@@ -272,3 +272,45 @@ def test_the_paper_procedure_does_not_step_ahead():
 
     assert "ahead_of_closest" in RULES
     assert LocalizerParams().ahead_of_closest and not LocalizerParams.paper().ahead_of_closest
+
+
+def _seen_from(c_b, theta):
+    """t_a_b of a key camera rotated by theta about the vertical (R_a_b = R_y(theta)) when the
+    current camera's centre is at c_b in the key camera's frame: t_a_b = -R_a_b c_b."""
+    c, s = math.cos(theta), math.sin(theta)
+    x, z = c_b
+    return (-(c * x + s * z), 0.0, -(-s * x + c * z))
+
+
+def test_a_key_image_in_front_of_the_camera_can_be_passed():
+    from vmrt.memory.localization import has_passed
+
+    th = math.radians(-30)  # the robot turned 30 degrees towards the path, half a metre to its left
+    t = _seen_from((-0.5, 0.1), th)  # and 0.1 past the key image along its optical axis
+    assert t[2] > 0 and classify_direction(t) == 1  # in front of the camera
+    p = PairResult(1, 90, 1, math.hypot(t[0], t[2]), t_a_b=t, theta_u_y=th)
+    assert has_passed(p) and has_passed(p, 0.05) and not has_passed(p, 0.15)
+    ahead = PairResult(2, 90, 1, 0.5, t_a_b=_seen_from((-0.5, -0.2), th), theta_u_y=th)
+    assert not has_passed(ahead)
+    assert not has_passed(PairResult(3, 90, 1, 0.5, t_a_b=(0.0, 0.0, 0.5), theta_u_y=0.0))  # straight ahead
+    assert has_passed(PairResult(3, 90, -1, 0.3, t_a_b=(0.0, 0.0, -0.3), theta_u_y=0.0))  # straight behind
+    assert not has_passed(PairResult(3, 5))  # no decomposition
+
+
+def test_the_step_ahead_leaves_key_images_the_robot_has_passed():
+    th = math.radians(-30)
+
+    def key(k, along):  # key image k, the robot `along` past it (< 0: before it), 0.5 m to its left
+        t = _seen_from((-0.5, along), th)
+        return PairResult(k, 100 - k, 1, math.hypot(t[0], t[2]), t_a_b=t, theta_u_y=th, confidence=0.9)
+
+    pairs = {1: key(1, 0.4), 2: key(2, 0.1), 3: key(3, -0.2), 4: key(4, -0.5)}
+    kw = dict(mu=8, same_branch=same, closest=no_plane, path_cost=None, min_confidence=0.5,
+              toward=lambda k, s: [k + 1] if s < 0 and k + 1 in pairs else [], pair_of=pairs.__getitem__,
+              ahead_of_closest=True)
+    d = select_key_image([pairs[1]], **kw)
+    assert d.key_id == 1  # in front of the camera: t_z alone keeps it
+    d = select_key_image([pairs[1]], **kw, passed_margin=0.02)
+    assert d.key_id == 3 and d.rule == "ahead_of_closest" and d.walked == (2, 3)  # 1 and 2 passed, 3 not
+    d = select_key_image([pairs[1]], **kw, passed_margin=0.45)  # passed by more than 0.45: none
+    assert d.key_id == 1 and d.walked == ()

@@ -481,12 +481,13 @@ def sweep_procedures(spec: str) -> dict:
         for item in setting.split(","):
             k, v = item.split("=")
             k = k.strip()
-            if k in ("ahead_of_closest", "lazy", "acceptance"):
+            if k in ("ahead_of_closest", "ahead_when_passed", "lazy", "acceptance"):
                 kw[k] = v.strip().lower() in ("1", "true", "on")
             else:
                 kw[k] = int(v) if k in ("walk_steps", "views", "shortlist", "expand") else float(v)
-        out[setting.replace(",", " ").replace("min_confidence", "c").replace("forward_ratio", "fr")
-            .replace("walk_steps", "w").replace("ahead_of_closest", "ahead")] = LocalizerParams(**kw)
+        name = setting.replace(",", " ").replace("min_confidence", "c").replace("forward_ratio", "fr")
+        out[name.replace("walk_steps", "w").replace("ahead_of_closest", "ahead")
+            .replace("ahead_when_passed", "passed")] = LocalizerParams(**kw)
     return out
 
 

@@ -30,8 +30,10 @@ Beyond the paper (all of it off with ``LocalizerParams(acceptance=False)``, whic
   towards the robot while the constant virtual plane puts the neighbour closer (a backward
   neighbour only when it is closer by ``backward_factor``);
 - ahead of the closest (``ahead_of_closest``): when the key image decided (after the walk) is
-  behind the camera and a chain successor of it is kept and ahead, that successor is the
-  answer (a robot servos towards a key image ahead, never back to one behind it).
+  behind the camera, or (``ahead_when_passed``) in front of it but already passed along its own
+  optical axis (:func:`has_passed`), and a chain successor of it is kept and ahead, that
+  successor is the answer, again while it is passed too (a robot servos towards a key image
+  ahead, never back to one behind it).
 
 docs/memory.md says why each is there and what it is measured to do.
 """
@@ -228,6 +230,7 @@ def select_key_image(
     pair_of: Callable[[int], PairResult] | None = None,
     backward_factor: float = 0.0,
     ahead_of_closest: bool = False,
+    passed_margin: float | None = None,
 ) -> Decision:
     """Algorithm 2, lines 3 and 11-29, over precomputed D.
 
@@ -253,6 +256,8 @@ def select_key_image(
         ahead_of_closest: after the decision and the walk, a key image behind the camera
             (direction -1) is replaced by its chain successor (``toward(k, -1)``) that is kept
             and forward, the one with the most matches if several (False: keep it).
+        passed_margin: with ``ahead_of_closest``, also step from a key image in front of the
+            camera that the robot has passed: :func:`has_passed` by more than this (None: t_z only).
     """
     kept = [p for p in pairs if is_kept(p, mu, min_confidence)]
     if not kept:
@@ -270,7 +275,7 @@ def select_key_image(
     if walk_steps > 0 and toward is not None and pair_of is not None:
         dec = _walk(dec, walk_steps, toward, pair_of, closest, backward_factor, mu, min_confidence)
     if ahead_of_closest and toward is not None and pair_of is not None:
-        dec = _ahead(dec, toward, pair_of, mu, min_confidence)
+        dec = _ahead(dec, toward, pair_of, mu, min_confidence, passed_margin)
     return dec
 
 
@@ -332,19 +337,42 @@ def _walk(dec: Decision, steps: int, toward: Callable[[int, int], list[int]],
                    constant_plane_distances=dists, walked=tuple(walked))
 
 
+def has_passed(p: PairResult, margin: float = 0.0) -> bool:
+    """Whether the current camera C is ahead of key image p's camera C* along C*'s optical axis
+    by more than ``margin`` (plane-distance units, as ||t||): z of C's centre in C*'s frame,
+    -(R_a_b^T t_a_b)_z, with R_a_b the rotation theta_u_y about the vertical. On the path the
+    robot has then gone past the key image, even when it is still in front of the camera
+    (turned towards the path from its side)."""
+    if p.t_a_b is None or not math.isfinite(p.theta_u_y):
+        return False
+    tx, _, tz = p.t_a_b
+    s, c = math.sin(p.theta_u_y), math.cos(p.theta_u_y)
+    return -(s * tx + c * tz) > margin  # R_y(theta)^T t, its z
+
+
 def _ahead(dec: Decision, toward: Callable[[int, int], list[int]], pair_of: Callable[[int], PairResult],
-           mu: int, min_confidence: float | None) -> Decision:
+           mu: int, min_confidence: float | None, passed_margin: float | None = None) -> Decision:
     """The step ahead of :func:`select_key_image` (beyond the paper): from a decided key image
-    behind the camera to its kept, forward chain successor."""
+    behind the camera (or passed, with ``passed_margin``) to its kept, forward chain successor,
+    again while that one is passed too."""
     pick = dec.key_id
     assert pick is not None
-    if pair_of(pick).direction >= 0:  # ahead, or coincident (classify_direction)
+    steps: list[int] = []
+    while True:
+        p0 = pair_of(pick)
+        if p0.direction >= 0 and not (passed_margin is not None and has_passed(p0, passed_margin)):
+            break  # ahead (or coincident, classify_direction) and not passed
+        ahead = [p for p in (pair_of(nb) for nb in toward(pick, -1))
+                 if p.key_id not in steps and p.key_id != dec.key_id and p.direction > 0
+                 and is_kept(p, mu, min_confidence)]
+        if not ahead:
+            break
+        pick = min(ahead, key=lambda p: (-p.n_matches, p.key_id)).key_id
+        steps.append(pick)
+    if not steps:
         return dec
-    ahead = [p for p in (pair_of(nb) for nb in toward(pick, -1)) if p.direction > 0 and is_kept(p, mu, min_confidence)]
-    if not ahead:
-        return dec
-    nb = min(ahead, key=lambda p: (-p.n_matches, p.key_id)).key_id
-    return replace(dec, key_id=nb, rule="ahead_of_closest", direction_set="forward", walked=dec.walked + (nb,))
+    return replace(dec, key_id=pick, rule="ahead_of_closest", direction_set="forward",
+                   walked=dec.walked + tuple(steps))
 
 
 def verified_matches(fa: Any, fb: Any, ratio: float = 0.8) -> tuple[int, Any]:
@@ -518,6 +546,9 @@ class LocalizerParams:
         walk_steps: the chain walk's most steps towards the robot (0: no walk).
         ahead_of_closest: a decided key image behind the camera gives way to its chain
             successor when that one is kept and ahead (the paper: off).
+        ahead_when_passed: with ``ahead_of_closest``, so does a key image in front of the
+            camera that the robot has passed along the key image's optical axis by more than
+            ``coincident_distance`` (:func:`has_passed`).
         backward_factor: the walk takes a neighbour on the other side (backward from a forward
             key image) only if the constant plane puts it at most this share as far.
         views: retrieval mode: bag-of-words views per key image and query compared (1: the
@@ -541,6 +572,7 @@ class LocalizerParams:
     walk_steps: int = 3
     backward_factor: float = 0.5
     ahead_of_closest: bool = True
+    ahead_when_passed: bool = True
     views: int = 3
     model: AcceptanceModel = field(default_factory=lambda: ACCEPTANCE)
 
@@ -646,6 +678,7 @@ class Localizer:
         self._walk_steps = p.walk_steps if p.acceptance else 0
         self._coincident = p.coincident_distance if p.acceptance else 0.0
         self._ahead = p.ahead_of_closest and p.acceptance
+        self._passed_margin = self._coincident if p.ahead_when_passed and self._ahead else None
 
     # -- lazily built parts ------------------------------------------------------------
     @property
@@ -854,6 +887,7 @@ class Localizer:
             min_confidence=self._min_confidence, forward_ratio=self._forward_ratio,
             walk_steps=self._walk_steps, toward=self.chain_toward, pair_of=pair_of,
             backward_factor=self.params.backward_factor, ahead_of_closest=self._ahead,
+            passed_margin=self._passed_margin,
         )
         t4 = time.perf_counter()
         if dec.key_id is not None:
