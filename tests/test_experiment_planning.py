@@ -2,10 +2,9 @@
 
 - ``compare_planners`` on a hand-made memory with a known answer: which pairs differ, which
   one is drawn, its costs, key images, rotation and branches;
-- on the experiment's own planning memory (``planning_room.yaml``, taught in the simulator
-  and cached in ``$VMRT_CACHE/memories``; about a minute the first time, a few seconds
-  after): eq. (1) and beta = 0 choose different paths on at least one pair, and on every
-  such pair eq. (1)'s path rotates less (the corridor, where beta = 0 takes the detour).
+- the experiment's own planning memory (``planning_room.yaml``, taught in the simulator) is
+  checked in tests/test_experiments.py, beside the graph experiment that teaches it (the
+  same worker's cache: taught once).
 """
 
 from __future__ import annotations
@@ -15,9 +14,8 @@ import math
 import numpy as np
 import pytest
 
-from vmrt.experiments import Context
-from vmrt.experiments.graph import compare_planners, path_rotation_deg, planning_memory_folder
-from vmrt.memory import EdgeMeasurement, KeyImage, VisualMemory, load_memory
+from vmrt.experiments.graph import compare_planners
+from vmrt.memory import EdgeMeasurement, KeyImage, VisualMemory
 from vmrt.vision.features import Features
 
 K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
@@ -61,29 +59,3 @@ def test_compare_planners_all_agree():
     mem = _memory({0: "a", 1: "a", 2: "a"}, [(0, 1, 80, 0.1), (1, 2, 90, 0.0)])
     out = compare_planners(mem)
     assert out == {"pairs": 3, "differ": 0, "differing_pairs": [], "case": "agree"}
-
-
-@pytest.fixture(scope="module")
-def planning_memory(tmp_path_factory):
-    ctx = Context(tmp_path_factory.mktemp("planning"), quick=True)
-    return load_memory(planning_memory_folder(ctx), load_images=False)
-
-
-def test_the_planning_memory_has_a_pair_where_eq1_and_beta0_differ(planning_memory):
-    mem = planning_memory
-    out = compare_planners(mem)
-    assert out["case"] == "differ" and out["differ"] >= 1, out
-    assert set(mem.branches()) == {"corridor", "detour"}
-    # on every differing pair eq. (1)'s path rotates less than beta = 0's
-    from vmrt.memory.planning import make_planner
-
-    eq1, blind = make_planner("dijkstra", mem), make_planner("matches", mem)
-    for a, b in out["differing_pairs"]:
-        p, q = eq1.plan(a, b), blind.plan(a, b)
-        assert p.path != q.path
-        assert path_rotation_deg(mem, p.path) < path_rotation_deg(mem, q.path), (a, b)
-    # the drawn pair: eq. (1) through the corridor, beta = 0 around the detour with fewer key images
-    assert out["eq1_branches"] == ["corridor"] and out["blind_branches"] == ["detour"], out
-    assert out["blind_key_images"] < out["eq1_key_images"]
-    assert out["eq1_rotation_deg"] < 0.5 * out["blind_rotation_deg"]
-    assert out["eq1_cost_eq1"] < out["blind_cost_eq1"] and out["blind_cost_beta0"] < out["eq1_cost_beta0"]

@@ -4,7 +4,8 @@ its own headline (issue 18):
 - localization: no failure and at least 80 % forward within 0.5 m on the line path, for the
   paper's procedure and for ours;
 - graph: the branch rule picks the shorter-path branch in both target cases (b) and (c), and
-  the two targets give different key images (through the command line);
+  the two targets give different key images (through the command line); on the planning
+  memory eq. (1) and beta = 0 choose different paths, eq. (1)'s with less rotation;
 - navigation: one start, on the kinematic simulator (the open room's line, about 2.5 m, through
   ``vmrt up``), arrives within 10 cm;
 - timing: it produces its plot.
@@ -26,7 +27,9 @@ import pytest
 
 from vmrt.experiments import Context, run_experiment
 from vmrt.experiments.common import MAX_PNG_BYTES
+from vmrt.experiments.graph import compare_planners, path_rotation_deg, planning_memory_folder
 from vmrt.experiments.localization import PathGeometry, classify, working_radius
+from vmrt.memory import load_memory
 
 
 @pytest.fixture(scope="module")
@@ -120,6 +123,32 @@ def test_graph_branch_rule_picks_the_shorter_path_through_the_command_line(out):
     bad = subprocess.run([sys.executable, "-m", "vmrt", "experiment", "kitchen"], capture_output=True, text=True,
                          timeout=60)
     assert bad.returncode == 2 and "unknown experiment 'kitchen'" in bad.stdout + bad.stderr
+
+
+@pytest.fixture(scope="module")
+def planning_memory(tmp_path_factory):
+    ctx = Context(tmp_path_factory.mktemp("planning"), quick=True)
+    return load_memory(planning_memory_folder(ctx), load_images=False)
+
+
+def test_the_planning_memory_has_a_pair_where_eq1_and_beta0_differ(planning_memory):
+    mem = planning_memory
+    out = compare_planners(mem)
+    assert out["case"] == "differ" and out["differ"] >= 1, out
+    assert set(mem.branches()) == {"corridor", "detour"}
+    # on every differing pair eq. (1)'s path rotates less than beta = 0's
+    from vmrt.memory.planning import make_planner
+
+    eq1, blind = make_planner("dijkstra", mem), make_planner("matches", mem)
+    for a, b in out["differing_pairs"]:
+        p, q = eq1.plan(a, b), blind.plan(a, b)
+        assert p.path != q.path
+        assert path_rotation_deg(mem, p.path) < path_rotation_deg(mem, q.path), (a, b)
+    # the drawn pair: eq. (1) through the corridor, beta = 0 around the detour with fewer key images
+    assert out["eq1_branches"] == ["corridor"] and out["blind_branches"] == ["detour"], out
+    assert out["blind_key_images"] < out["eq1_key_images"]
+    assert out["eq1_rotation_deg"] < 0.5 * out["blind_rotation_deg"]
+    assert out["eq1_cost_eq1"] < out["blind_cost_eq1"] and out["blind_cost_beta0"] < out["eq1_cost_beta0"]
 
 
 def test_navigation_one_start_arrives_within_10_cm(out):
