@@ -188,6 +188,55 @@ def test_ensure_memory_teaches_once_then_reuses_and_never_overwrites_a_foreign_o
         ensure_memory(other)
 
 
+def _memory_of(n: int):
+    """A chain of ``n`` key images with random features (enough to save and load)."""
+    from vmrt.memory import EdgeMeasurement, KeyImage, VisualMemory
+    from vmrt.vision.features import Features
+
+    rng = np.random.default_rng(0)
+    K = np.array([[500.0, 0, 320], [0, 500, 240], [0, 0, 1]])
+    mem = VisualMemory("gftt_orb")
+    for i in range(n):
+        f = Features(rng.uniform(0, 600, (5, 2)).astype(np.float32), rng.integers(0, 256, (5, 32), dtype=np.uint8),
+                     "gftt_orb", (640, 480))
+        mem.add_key_image(KeyImage(i, "route", i, f, K))
+    for i in range(n - 1):
+        mem.add_edge(i, i + 1, EdgeMeasurement(50, 0.0, "chain"))
+    return mem
+
+
+def test_two_processes_wanting_the_same_memory_teach_it_once(tmp_path, monkeypatch):
+    """Two sessions started together on an empty cache: the second waits for the first's
+    teach and reuses it (no two writers in one folder)."""
+    import threading
+    import time
+
+    import vmrt_sim.taught_memory as tm
+    from vmrt.config import MemoryConfig
+    from vmrt.memory.storage import save_memory
+
+    taught = []
+
+    def slow_teach(folder, spec, console=None, **_kw):
+        taught.append(threading.get_ident())
+        mem = _memory_of(3)
+        mem.meta["teach"] = spec.model_dump()
+        time.sleep(0.5)  # long enough for the other caller to arrive meanwhile
+        save_memory(mem, folder)
+        return mem
+
+    monkeypatch.setattr(tm, "teach_memory", slow_teach)
+    cfg = MemoryConfig.model_validate({"path": str(tmp_path / "cache" / "m"),
+                                       "teach": {"world": "corridor", "route": "first_leg"}})
+    out: list = []
+    threads = [threading.Thread(target=lambda: out.append(tm.ensure_memory(cfg))) for _ in range(2)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join(30)
+    assert len(taught) == 1 and out == [cfg.folder(), cfg.folder()]
+
+
 @pytest.mark.parametrize("override, key", [
     ("memory.teach.world=nowhere", "memory.teach.world: unknown world 'nowhere'"),
     ("memory.teach.route=one_turn,nope", "memory.teach.route: world 'corridor' has no route 'nope'"),

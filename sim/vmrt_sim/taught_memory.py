@@ -9,6 +9,7 @@ folder whose manifest records the same teach spec, and never overwrites a memory
 
 from __future__ import annotations
 
+import contextlib
 from pathlib import Path
 
 from vmrt.config import MemoryConfig, TeachSpec
@@ -106,12 +107,40 @@ def teach_memory(folder: Path, spec: TeachSpec, *, keep_images: bool = True, ret
 def ensure_memory(cfg: MemoryConfig, console=None) -> Path | None:
     """The session's memory folder, taught first when the config says how and it is not
     there yet (a cache: a second start reuses it). A folder holding another memory than
-    the one described is an error, never overwritten, unless vmrt taught it (a stale cache)."""
-    from vmrt.memory.storage import MANIFEST, load_manifest
-
+    the one described is an error, never overwritten, unless vmrt taught it (a stale cache).
+    Two processes that want the same folder at once (two sessions started together on an
+    empty cache) take turns on a lock file beside it: the second reuses what the first taught."""
     folder = cfg.folder()
     if folder is None or cfg.teach is None:
         return folder
+    with _folder_lock(folder, console):
+        return _ensure_memory(cfg, folder, console)
+
+
+@contextlib.contextmanager
+def _folder_lock(folder: Path, console=None):
+    """An exclusive flock on ``.<name>.lock`` beside ``folder`` (released when the holder ends,
+    whatever way it ends); said once when another process holds it."""
+    import fcntl
+
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    with open(folder.parent / f".{folder.name}.lock", "a") as f:
+        try:
+            fcntl.flock(f, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            if console is not None:
+                console.print(f"[vmrt] visual memory {folder}: another process is teaching it; waiting",
+                              markup=False, soft_wrap=True)
+            fcntl.flock(f, fcntl.LOCK_EX)
+        try:
+            yield
+        finally:
+            fcntl.flock(f, fcntl.LOCK_UN)
+
+
+def _ensure_memory(cfg: MemoryConfig, folder: Path, console=None) -> Path:
+    from vmrt.memory.storage import MANIFEST, load_manifest
+
     want = cfg.teach.model_dump()
     if (folder / MANIFEST).is_file():
         have = (load_manifest(folder).get("meta") or {}).get("teach")
