@@ -64,3 +64,23 @@ def test_lazy_chooses_the_key_image_of_the_full_procedure(world_memory, mode):
     # Algorithm 2's two-candidate rules decided some of the queries
     assert skipped > 0
     assert rules["same_branch_closest"] > 0 and rules["different_branch_shortest_path"] > 0, rules
+
+
+def test_fallback_compares_the_rest_of_the_memory_when_the_shortlist_misses(world_memory, monkeypatch):
+    """Retrieval proposes only key images 10 m away (no match): without the fallback the
+    answer is "not localized"; with it the rest of the memory is compared and the key image
+    is the one the exhaustive procedure finds, at the same pose."""
+    w, mem = world_memory
+    br = mem.branches()
+    f = w.features(T_world_camera_at(1.0, -0.6, 0.05), rng=np.random.default_rng(5))
+    far = br["A"][-4:]  # the far end of the same branch
+    exhaustive = Localizer(mem, LocalizerParams(mode="exhaustive")).localize(features=f)
+    assert exhaustive.key_id is not None and exhaustive.key_id not in far
+    answers = {}
+    for fallback in (False, True):
+        loc = Localizer(mem, LocalizerParams(fallback=fallback))
+        monkeypatch.setattr(loc, "shortlist", lambda _f: list(far))
+        answers[fallback] = loc.localize(features=f)
+    assert answers[False].key_id is None and answers[False].rule == "not_localized"
+    assert answers[True].key_id == exhaustive.key_id and answers[True].shortlist == list(far)
+    assert len(answers[True].pairs) == len(mem)  # every key image was matched

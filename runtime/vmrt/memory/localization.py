@@ -29,6 +29,9 @@ Beyond the paper (all of it off with ``LocalizerParams(acceptance=False)``, whic
 - the chain walk: from the decided key image, at most ``walk_steps`` steps along its branch
   towards the robot while the constant virtual plane puts the neighbour closer (a backward
   neighbour only when it is closer by ``backward_factor``);
+- the fallback (``fallback``, retrieval mode): when nothing in the shortlist is kept, the
+  rest of the memory is compared before "not localized", a key image found that way needing
+  ``fallback_confidence``;
 - ahead of the closest (``ahead_of_closest``): when the key image decided (after the walk) is
   behind the camera, or (``ahead_when_passed``) in front of it but already passed along its own
   optical axis (:func:`has_passed`), and a chain successor of it is kept and ahead, that
@@ -553,6 +556,10 @@ class LocalizerParams:
             key image) only if the constant plane puts it at most this share as far.
         views: retrieval mode: bag-of-words views per key image and query compared (1: the
             whole image; 3: also its left and right parts, for a robot turned off the path).
+        fallback: retrieval mode: when nothing in the shortlist is kept, compare the rest of
+            the memory too before answering "not localized" (False: the shortlist's answer).
+        fallback_confidence: the confidence a key image found only by the fallback needs (at
+            least ``min_confidence``): more comparisons, more chances for a look-alike.
         model: the acceptance model (confidence of a pair).
     """
 
@@ -574,6 +581,8 @@ class LocalizerParams:
     ahead_of_closest: bool = True
     ahead_when_passed: bool = True
     views: int = 3
+    fallback: bool = True
+    fallback_confidence: float = 0.7  # on the tuning worlds 0.5 let a look-alike through (docs/memory.md)
     model: AcceptanceModel = field(default_factory=lambda: ACCEPTANCE)
 
     @classmethod
@@ -881,14 +890,21 @@ class Localizer:
         def closest(a: int, b: int) -> tuple[float, float] | None:
             return self.constant_plane_distances(features, a, b, matches)
 
-        dec = select_key_image(
-            list(D.values()), mu=self.params.mu, same_branch=self.memory.same_branch, closest=closest,
-            path_cost=None if target is None else (lambda k: self.path_cost(k, target)),
-            min_confidence=self._min_confidence, forward_ratio=self._forward_ratio,
-            walk_steps=self._walk_steps, toward=self.chain_toward, pair_of=pair_of,
-            backward_factor=self.params.backward_factor, ahead_of_closest=self._ahead,
-            passed_margin=self._passed_margin,
-        )
+        def decide(min_confidence: float | None) -> Decision:
+            return select_key_image(
+                list(D.values()), mu=self.params.mu, same_branch=self.memory.same_branch, closest=closest,
+                path_cost=None if target is None else (lambda k: self.path_cost(k, target)),
+                min_confidence=min_confidence, forward_ratio=self._forward_ratio,
+                walk_steps=self._walk_steps, toward=self.chain_toward, pair_of=pair_of,
+                backward_factor=self.params.backward_factor, ahead_of_closest=self._ahead,
+                passed_margin=self._passed_margin,
+            )
+
+        dec = decide(self._min_confidence)
+        if dec.key_id is None and mode == "retrieval" and self.params.fallback:  # the shortlist missed
+            D.update(self._compare_all(features, [k for k in self.memory.ids if k not in D], matches, computed))
+            floor = self._min_confidence
+            dec = decide(None if floor is None else max(floor, self.params.fallback_confidence))
         t4 = time.perf_counter()
         if dec.key_id is not None:
             confidence = D[dec.key_id].confidence
