@@ -285,10 +285,11 @@ class PathFollower:
         else:
             done = self._switch.update(epsilon)  # eq. (8), K consecutive iterations
             count = self._switch.count
-            if self.params.pose_switch and not last:  # beyond the paper: standing at the key image
-                at_pose = self._arrival.update(*self._planar_error(inp.t, pose.theta_u, head_angles))
-                if at_pose and not done:
-                    done, event = True, "pose_switch"
+        switch = "switch"
+        if self.params.pose_switch and not last:  # beyond the paper: standing at the key image
+            at_pose = self._arrival.update(*self._planar_error(inp.t, pose.theta_u, head_angles))
+            if at_pose and not done:
+                done, switch = True, "pose_switch"
         state = replace(state, below_threshold_count=count)
         if done and last:
             self._status = "arrived"
@@ -296,7 +297,7 @@ class PathFollower:
             return self._zero(self._state)
         if done:
             self._reset_subtask(self._index + 1)
-            state = replace(state, event="pose_switch" if event == "pose_switch" else "switch")
+            state = replace(state, event=switch)
         self._state = state
         return FollowerOutput(nu_c, com, state)
 
