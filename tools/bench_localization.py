@@ -61,6 +61,8 @@ KINDS = ("return", "same_world", "same_layout", "other_world")
 CHUNK = 250  # padding views rendered per world instance (and per cached chunk)
 PADDING_VERSION = 1  # bump when the way padding is made changes (invalidates the cache)
 ROUTE = ("corridor", "serpentine")
+
+
 def paper_params():
     """Algorithm 2 as published: every key image, every homography, none of our additions
     (``LocalizerParams.paper()``: one definition for every benchmark and experiment)."""

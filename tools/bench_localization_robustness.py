@@ -475,16 +475,15 @@ def sweep_procedures(spec: str) -> dict:
     ``;``-separated settings of ``name=value,name=value`` (LocalizerParams fields)."""
     from vmrt.memory import LocalizerParams
 
+    kinds = {k: type(v) for k, v in vars(LocalizerParams()).items() if isinstance(v, (bool, int, float))}
     out = {}
     for setting in filter(None, (x.strip() for x in spec.split(";"))):
         kw = {}
         for item in setting.split(","):
-            k, v = item.split("=")
-            k = k.strip()
-            if k in ("ahead_of_closest", "ahead_when_passed", "lazy", "acceptance"):
-                kw[k] = v.strip().lower() in ("1", "true", "on")
-            else:
-                kw[k] = int(v) if k in ("walk_steps", "views", "shortlist", "expand") else float(v)
+            k, v = (x.strip() for x in item.split("="))
+            if k not in kinds:
+                raise SystemExit(f"--sweep: {k!r} is not a number or flag of LocalizerParams ({', '.join(kinds)})")
+            kw[k] = v.lower() in ("1", "true", "on") if kinds[k] is bool else kinds[k](v)
         name = setting.replace(",", " ").replace("min_confidence", "c").replace("forward_ratio", "fr")
         out[name.replace("walk_steps", "w").replace("ahead_of_closest", "ahead")
             .replace("ahead_when_passed", "passed")] = LocalizerParams(**kw)
